@@ -1,0 +1,171 @@
+"""Trajectory dataset D of Algorithm 1: whole episodes, sampled as training windows."""
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+
+class WindowSamples(NamedTuple):
+    """A batch of training windows (s_t, a_t..a_{t+R'-1}, s_{t+R'}), numpy arrays.
+
+    :param states: s_t, ``(batch, obs_dim)``
+    :param actions: a_t..a_{t+R'-1} padded with zeros to ``plan_range``, ``(batch, plan_range, act_dim)``
+    :param n_steps: R' of each window, ``(batch,)``
+    :param next_states: s_{t+R'}, ``(batch, obs_dim)``
+    :param reward_sums: r_t + ... + r_{t+R'-1}, ``(batch,)``
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    n_steps: np.ndarray
+    next_states: np.ndarray
+    reward_sums: np.ndarray
+
+
+class _FlatSplit(NamedTuple):
+    # Episode e occupies slots [starts[e], starts[e] + lengths[e]] of ``states`` (lengths[e] + 1 states, the last one
+    # is the terminal or truncation observation); actions[i] / rewards[i] belong to the transition leaving states[i],
+    # and are zero on an episode's last slot. reward_cumsum[j] = sum of rewards[:j].
+    states: np.ndarray
+    actions: np.ndarray
+    reward_cumsum: np.ndarray
+    starts: np.ndarray
+    lengths: np.ndarray
+
+
+class TrajectoryBuffer:
+    """
+    Episodes of the on-policy data aggregation loop, stored once and sampled as windows that never cross an
+    episode end. Memory grows with the number of transitions, not with the window length R.
+
+    Whole episodes are assigned to the training or the held-out validation split as they arrive (one in every
+    ``1 / validation_fraction`` episodes, the first after about half that many: the 5th with 0.1), so that the
+    validation loss is measured on trajectories the predictor never saw.
+
+    :param obs_dim: size of a state
+    :param act_dim: size of an action
+    :param buffer_size: transitions kept; the oldest whole episodes are dropped beyond it
+    :param validation_fraction: fraction of episodes held out for the validation loss, in [0, 1)
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, buffer_size: int = 1_000_000, validation_fraction: float = 0.1):
+        if buffer_size < 1:
+            raise ValueError(f"buffer_size must be >= 1 transition, got {buffer_size}")
+        if not 0.0 <= validation_fraction < 1.0:
+            raise ValueError(f"validation_fraction must be in [0, 1), got {validation_fraction}")
+        self.obs_dim = obs_dim
+        self.act_dim = act_dim
+        self.buffer_size = buffer_size
+        self.validation_fraction = validation_fraction
+        # each episode: (states (T + 1, obs_dim), actions (T, act_dim), rewards (T,)), float32
+        self.episodes: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.is_validation: list[bool] = []
+        self.n_episodes_added = 0
+        self._flat_cache: dict[bool, _FlatSplit] = {}
+
+    def __len__(self) -> int:
+        return len(self.episodes)
+
+    @property
+    def n_transitions(self) -> int:
+        return sum(len(actions) for _, actions, _ in self.episodes)
+
+    def add_episode(self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> None:
+        """
+        Add one episode.
+
+        :param states: s_0..s_T, ``(T + 1, obs_dim)``
+        :param actions: a_0..a_{T-1} in the planner's [-1, 1] space, ``(T, act_dim)``
+        :param rewards: r_0..r_{T-1}, ``(T,)``
+        """
+        states = np.asarray(states, dtype=np.float32).reshape(-1, self.obs_dim)
+        actions = np.asarray(actions, dtype=np.float32).reshape(-1, self.act_dim)
+        rewards = np.asarray(rewards, dtype=np.float32).reshape(-1)
+        if len(actions) == 0:
+            return
+        if len(states) != len(actions) + 1 or len(rewards) != len(actions):
+            raise ValueError(
+                f"an episode needs T + 1 states, T actions and T rewards, got {len(states)}, {len(actions)}, {len(rewards)}"
+            )
+        if not (np.isfinite(states).all() and np.isfinite(actions).all() and np.isfinite(rewards).all()):
+            raise ValueError("episode contains non-finite states, actions or rewards; it was not added")
+        fraction = self.validation_fraction
+        k = self.n_episodes_added
+        self.is_validation.append(bool(np.floor((k + 1) * fraction + 0.5) > np.floor(k * fraction + 0.5)))
+        self.episodes.append((states, actions, rewards))
+        self.n_episodes_added += 1
+        while self.n_transitions > self.buffer_size and len(self.episodes) > 1:
+            self.episodes.pop(0)
+            self.is_validation.pop(0)
+        self._flat_cache.clear()
+
+    def _flat(self, validation: bool) -> _FlatSplit:
+        if validation not in self._flat_cache:
+            chosen = [ep for ep, held_out in zip(self.episodes, self.is_validation) if held_out == validation]
+            lengths = np.array([len(actions) for _, actions, _ in chosen], dtype=np.int64)
+            starts = np.concatenate([[0], np.cumsum(lengths + 1)[:-1]]).astype(np.int64)
+            states = np.concatenate([s for s, _, _ in chosen]) if chosen else np.zeros((0, self.obs_dim), np.float32)
+            pad_action = np.zeros((1, self.act_dim), np.float32)
+            actions = np.concatenate([np.concatenate([a, pad_action]) for _, a, _ in chosen]) if chosen else states[:, :0]
+            rewards = np.concatenate([np.append(r, 0.0) for _, _, r in chosen]) if chosen else np.zeros(0)
+            reward_cumsum = np.concatenate([[0.0], np.cumsum(rewards, dtype=np.float64)])
+            self._flat_cache[validation] = _FlatSplit(states, actions, reward_cumsum, starts, lengths)
+        return self._flat_cache[validation]
+
+    def n_windows(self, n_steps: int, validation: bool = False) -> int:
+        """Number of distinct windows of ``n_steps`` actions in a split."""
+        lengths = self._flat(validation).lengths
+        return int(np.maximum(lengths - n_steps + 1, 0).sum())
+
+    def states(self, validation: bool = False) -> np.ndarray:
+        """All stored states of a split, ``(n_states, obs_dim)``."""
+        return self._flat(validation).states
+
+    def sample_windows(
+        self,
+        batch_size: int,
+        plan_range: int,
+        window_lengths: Sequence[int],
+        rng: np.random.Generator,
+        validation: bool = False,
+    ) -> WindowSamples:
+        """
+        Sample windows uniformly among all windows of the split, each with a length R' drawn uniformly from
+        ``window_lengths`` (every R' <= ``plan_range``).
+
+        :return: the batch, actions zero-padded to ``(batch_size, plan_range, act_dim)``
+        """
+        flat = self._flat(validation)
+        window_lengths = np.asarray(window_lengths, dtype=np.int64)
+        if window_lengths.min() < 1 or window_lengths.max() > plan_range:
+            raise ValueError(f"window_lengths must lie in [1, plan_range={plan_range}], got {window_lengths}")
+        n_steps = rng.choice(window_lengths, size=batch_size)
+        starts = np.empty(batch_size, dtype=np.int64)
+        for length in np.unique(n_steps):
+            chosen = n_steps == length
+            counts = np.maximum(flat.lengths - length + 1, 0)
+            total = int(counts.sum())
+            if total == 0:
+                split = "validation" if validation else "training"
+                raise ValueError(f"no {split} episode has {length} steps or more; collect more data first")
+            cumulative = np.cumsum(counts)
+            draw = rng.integers(total, size=int(chosen.sum()))
+            episode = np.searchsorted(cumulative, draw, side="right")
+            starts[chosen] = flat.starts[episode] + draw - (cumulative[episode] - counts[episode])
+        steps = np.arange(plan_range)
+        action_index = np.minimum(starts[:, None] + steps[None, :], len(flat.actions) - 1)
+        actions = flat.actions[action_index] * (steps[None, :] < n_steps[:, None])[..., None]
+        ends = starts + n_steps
+        return WindowSamples(
+            states=flat.states[starts],
+            actions=actions.astype(np.float32),
+            n_steps=n_steps,
+            next_states=flat.states[ends],
+            reward_sums=(flat.reward_cumsum[ends] - flat.reward_cumsum[starts]).astype(np.float32),
+        )
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_flat_cache"] = {}
+        return state

@@ -1,0 +1,29 @@
+import os
+
+from setuptools import find_packages, setup
+
+with open(os.path.join(os.path.dirname(__file__), "sb3_mbrl", "version.txt")) as file_handler:
+    __version__ = file_handler.read().strip()
+
+setup(
+    name="sb3_mbrl",
+    version=__version__,
+    description="Model-based RL for Stable-Baselines3: plan-conditional predictors with CEM model-predictive control",
+    packages=find_packages(exclude=["tests", "benchmarks"]),
+    package_data={"sb3_mbrl": ["version.txt", "py.typed"]},
+    python_requires=">=3.10",
+    install_requires=[
+        "stable-baselines3>=2.3,<3",
+        # a range: with torch==2.13.0 (CPU build) already installed nothing more is pulled
+        "torch>=2.3",
+        "gymnasium[mujoco]>=1.0,<2",
+        # 3.17 and 4.x print a deprecation warning for Swimmer's XML (compiler settotalmass)
+        "mujoco>=3.2,<3.17",
+        "tensorboard>=2.9",
+        "tqdm",
+        "rich",
+        "matplotlib",
+        "pandas",
+    ],
+    extras_require={"tests": ["pytest>=7", "pytest-xdist"]},
+)

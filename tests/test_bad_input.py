@@ -1,0 +1,82 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_mbrl import PCPMPC
+from tests.conftest import TINY, DiscreteObservationEnv, NonFiniteAfter, short_swimmer
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(plan_range=0), "plan_range must be >= 1, got 0"),
+        (dict(horizon=0), "horizon must be >= 1, got 0"),
+        (dict(n_elites=0), r"n_elites must be in \[1, n_candidates=50\], got 0"),
+        (dict(n_elites=51), r"n_elites must be in \[1, n_candidates=50\], got 51"),
+        (dict(objective="speed"), r"objective must be one of \('reward', 'x_progress'\), got 'speed'"),
+        (dict(predictor="gp"), r"predictor must be one of \('pcp',\), got 'gp'"),
+        (dict(objective="x_progress"), "objective='x_progress' needs x_index"),
+        (dict(objective="x_progress", x_index=8), r"x_index must be in \[0, 8\) for this observation space, got 8"),
+    ],
+)
+def test_bad_hyperparameters_raise_at_construction(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        PCPMPC("Swimmer-v5", **kwargs)
+
+
+def test_bad_spaces_raise_at_construction():
+    with pytest.raises(ValueError, match="env: PCPMPC needs a Box action space, got Discrete"):
+        PCPMPC("CartPole-v1")
+    with pytest.raises(ValueError, match="env: PCPMPC needs a 1-D Box observation space, got Discrete"):
+        PCPMPC(DiscreteObservationEnv())
+    unbounded = gym.wrappers.TransformAction(
+        short_swimmer(), lambda a: a, gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    )
+    with pytest.raises(ValueError, match="finite bounds"):
+        PCPMPC(unbounded)
+
+
+def test_x_progress_with_x_in_the_observation():
+    env = gym.make("Swimmer-v5", exclude_current_positions_from_observation=False, max_episode_steps=50)
+    model = PCPMPC(env, objective="x_progress", x_index=0, **TINY)
+    assert model.policy.predictor.output_dim == 10  # the state only: no reward head
+    actions, _ = model.predict(np.zeros((1, 10)))
+    assert actions.shape == (1, 2)
+
+
+def _saved_files(model, tmp_path):
+    model.save(tmp_path / "model.zip")
+    model.save_replay_buffer(tmp_path / "dataset.pkl")
+    return {name: (tmp_path / name).read_bytes() for name in ("model.zip", "dataset.pkl")}
+
+
+def test_non_finite_observation_stops_training_and_keeps_saved_files(tmp_path):
+    model = PCPMPC(NonFiniteAfter(short_swimmer(), bad_step=10**9), seed=0, **TINY)
+    model.learn(total_timesteps=500)
+    saved = _saved_files(model, tmp_path)
+    n_transitions = model.replay_buffer.n_transitions
+    model.get_env().envs[0].env.bad_step = 0  # every further step of the env is NaN
+    with pytest.raises(ValueError, match="non-finite observation"):
+        model.learn(total_timesteps=100, reset_num_timesteps=False)
+    assert model.replay_buffer.n_transitions == n_transitions  # nothing non-finite got into the dataset
+    assert {name: (tmp_path / name).read_bytes() for name in saved} == saved
+    PCPMPC.load(tmp_path / "model.zip").load_replay_buffer(tmp_path / "dataset.pkl")
+
+
+def test_non_finite_observation_in_predict():
+    model = PCPMPC(short_swimmer(), **TINY)
+    with pytest.raises(ValueError, match="observation contains non-finite values"):
+        model.predict(np.full((1, 8), np.nan))
+
+
+def test_diverging_fit_stops_with_clear_error_and_restores_the_predictor(tmp_path):
+    model = PCPMPC(short_swimmer(), seed=0, **{**TINY, "learning_rate": 1e12})
+    model.learn(total_timesteps=500)  # random episodes only: no fit yet
+    saved = _saved_files(model, tmp_path)
+    before = {k: v.clone() for k, v in model.policy.predictor.net.state_dict().items()}
+    with pytest.raises(RuntimeError, match="fit diverged"):
+        model.learn(total_timesteps=100, reset_num_timesteps=False)
+    after = model.policy.predictor.net.state_dict()
+    assert all(th.equal(before[k], after[k]) for k in before)
+    assert {name: (tmp_path / name).read_bytes() for name in saved} == saved

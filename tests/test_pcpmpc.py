@@ -1,0 +1,111 @@
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import configure
+
+from sb3_mbrl import PCPMPC
+from tests.conftest import TINY, NonFiniteAfter, short_swimmer
+
+
+def test_constructor_forms(swimmer):
+    assert PCPMPC("Swimmer-v5").n_envs == 1
+    model = PCPMPC("MlpPolicy", swimmer, **TINY)
+    assert model.policy.plan_range == 5 and model.policy.horizon == 10
+    vec_model = PCPMPC(make_vec_env(short_swimmer, n_envs=3), **TINY)
+    assert vec_model.n_envs == 3
+
+
+def test_predict_with_two_envs_and_state():
+    env = make_vec_env(short_swimmer, n_envs=2, seed=0)
+    model = PCPMPC(env, seed=0, **TINY)
+    obs = env.reset()
+    actions, state = model.predict(obs, deterministic=True)
+    assert actions.shape == (2, 2) and state.shape == (2, 4, 10, 2)
+    assert np.all(np.abs(actions) <= 1.0)
+    again, same_state = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(actions, again)
+    np.testing.assert_array_equal(state, same_state)
+    # with state: deterministic given (observation, state, episode_start); a reset drops the warm start
+    warm, _ = model.predict(obs, state=state, episode_start=np.zeros(2, bool), deterministic=True)
+    np.testing.assert_array_equal(warm, model.predict(obs, state=state, episode_start=np.zeros(2, bool), deterministic=True)[0])
+    reset, _ = model.predict(obs, state=state, episode_start=np.ones(2, bool), deterministic=True)
+    np.testing.assert_array_equal(reset, actions)
+    with pytest.raises(ValueError, match="state must be the warm-start plans of shape"):
+        model.predict(obs, state=state[:1])
+    single, _ = model.predict(obs[0], deterministic=True)
+    assert single.shape == (2,)
+
+
+def test_actions_are_mapped_onto_the_action_space():
+    env = gym.wrappers.RescaleAction(short_swimmer(), min_action=np.array([0.0, -3.0]), max_action=np.array([2.0, -1.0]))
+    model = PCPMPC(env, seed=0, **TINY)
+    actions, _ = model.predict(np.zeros((64, 8)))
+    assert (actions[:, 0] >= 0).all() and (actions[:, 0] <= 2).all()
+    assert (actions[:, 1] >= -3).all() and (actions[:, 1] <= -1).all()
+    # evaluate_policy drives it through the warm-start state
+    mean, _ = evaluate_policy(model, model.get_env(), n_eval_episodes=1)
+    assert np.isfinite(mean)
+
+
+def test_short_learn_lowers_validation_loss_and_logs(tmp_path):
+    model = PCPMPC(short_swimmer(), seed=0, **{**TINY, "n_epochs": 30})
+    model.set_logger(configure(str(tmp_path), ["csv", "tensorboard"]))
+    model.learn(total_timesteps=700)
+    assert model.replay_buffer.n_episodes_added >= 6
+    fitted = model.validation_loss()
+    for layer in model.policy.predictor.net:
+        if isinstance(layer, th.nn.Linear):
+            layer.reset_parameters()
+    assert fitted < 0.5 * model.validation_loss()
+    progress = pd.read_csv(tmp_path / "progress.csv")
+    for key in ["train/loss", "train/val_loss", "rollout/ep_rew_mean", "rollout/planning_ms_per_step", "time/fps"]:
+        assert progress[key].notna().all(), key
+    assert list(tmp_path.glob("events.out.tfevents*"))
+
+
+def test_callback_stops_training():
+    class StopAt(BaseCallback):
+        def __init__(self, n_calls: int):
+            super().__init__()
+            self.limit = n_calls
+
+        def _on_step(self) -> bool:
+            return self.n_calls < self.limit
+
+    env = make_vec_env(short_swimmer, n_envs=2)
+    model = PCPMPC(env, **TINY)
+    callback = StopAt(n_calls=30)
+    model.learn(total_timesteps=10_000, callback=callback)
+    assert callback.n_calls == 30 and model.num_timesteps == 60  # once per VecEnv step, n_envs steps each
+    # the steps taken so far are kept as (truncated) episodes
+    assert model.replay_buffer.n_transitions == 60
+
+
+def test_save_load_reproduces_actions_exactly(tmp_path):
+    env = make_vec_env(short_swimmer, n_envs=2, seed=1)
+    model = PCPMPC(env, seed=1, **TINY)
+    model.learn(total_timesteps=1200)
+    obs = env.reset()
+    actions, state = model.predict(obs, deterministic=True)
+    next_actions, _ = model.predict(obs + 0.1, state=state, episode_start=np.array([False, True]), deterministic=True)
+    model.save(tmp_path / "model")
+    model.save_replay_buffer(tmp_path / "dataset")
+    loaded = PCPMPC.load(tmp_path / "model.zip")  # no env needed
+    loaded_actions, loaded_state = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(actions, loaded_actions)
+    np.testing.assert_array_equal(state, loaded_state)
+    loaded_next, _ = loaded.predict(obs + 0.1, state=state, episode_start=np.array([False, True]), deterministic=True)
+    np.testing.assert_array_equal(next_actions, loaded_next)
+    # the dataset comes back and training resumes from it, without new random episodes
+    resumed = PCPMPC.load(tmp_path / "model.zip", env=env)
+    resumed.load_replay_buffer(tmp_path / "dataset.pkl")
+    assert resumed.replay_buffer.n_transitions == model.replay_buffer.n_transitions
+    before = resumed.replay_buffer.n_episodes_added
+    resumed.learn(total_timesteps=200, reset_num_timesteps=False)
+    assert resumed.num_timesteps == model.num_timesteps + 200
+    assert resumed.replay_buffer.n_episodes_added > before
