@@ -29,7 +29,8 @@ from sb3_mbrl import PCPMPC  # noqa: E402
 from sb3_mbrl.common.evaluation import UniformRandomPolicy, evaluate  # noqa: E402
 from sb3_mbrl.common.reference import reference_lines  # noqa: E402
 
-FIELDS = ["seed", "timesteps", "episodes", "eval_mean", "eval_std", "wall_s", "val_loss"]
+FIELDS = ["seed", "timesteps", "episodes", "eval_mean", "eval_std", "wall_s", "val_loss", "val_state_error",
+          "val_horizon_state_error", "val_horizon_return_error"]
 
 
 class EvalCheckpointCallback(BaseCallback):
@@ -53,7 +54,7 @@ class EvalCheckpointCallback(BaseCallback):
 
     def evaluate_and_checkpoint(self) -> None:
         mean, std = evaluate(self.model, self.eval_env, self.n_eval_episodes)
-        val_loss = self.model.validation_loss()
+        errors = self.model.validation_errors() or {}
         row = {
             "seed": self.seed,
             "timesteps": self.num_timesteps,
@@ -61,7 +62,7 @@ class EvalCheckpointCallback(BaseCallback):
             "eval_mean": round(mean, 2),
             "eval_std": round(std, 2),
             "wall_s": round(self.wall_offset + time.time() - self.started, 1),
-            "val_loss": "" if val_loss is None else round(val_loss, 5),
+            **{key: round(errors[key], 5) if key in errors else "" for key in FIELDS[6:]},
         }
         print(", ".join(f"{key}={value}" for key, value in row.items()), flush=True)
         self.model.save_replay_buffer(self.checkpoint.with_suffix(".pkl"))

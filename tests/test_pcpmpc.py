@@ -57,13 +57,13 @@ def test_short_learn_lowers_validation_loss_and_logs(tmp_path):
     model.set_logger(configure(str(tmp_path), ["csv", "tensorboard"]))
     model.learn(total_timesteps=700)
     assert model.replay_buffer.n_episodes_added >= 6
-    fitted = model.validation_loss()
+    fitted = model.validation_errors()["val_loss"]
     for layer in model.policy.predictor.net:
         if isinstance(layer, th.nn.Linear):
             layer.reset_parameters()
-    assert fitted < 0.5 * model.validation_loss()
+    assert fitted < 0.5 * model.validation_errors()["val_loss"]
     progress = pd.read_csv(tmp_path / "progress.csv")
-    for key in ["train/loss", "train/val_loss", "rollout/ep_rew_mean", "rollout/planning_ms_per_step", "time/fps"]:
+    for key in ["train/loss", "train/val_loss", "train/val_state_error", "rollout/ep_rew_mean", "rollout/planning_ms_per_step", "time/fps"]:
         assert progress[key].notna().all(), key
     assert list(tmp_path.glob("events.out.tfevents*"))
 

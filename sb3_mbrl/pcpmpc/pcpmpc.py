@@ -254,17 +254,38 @@ class PCPMPC(BaseAlgorithm):
         self.logger.record("train/loss", losses[-1])
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/dataset_transitions", buffer.n_transitions)
-        validation_loss = self.validation_loss()
-        if validation_loss is not None:
-            self.logger.record("train/val_loss", validation_loss)
+        for key, value in (self.validation_errors() or {}).items():
+            self.logger.record(f"train/{key}", value)
 
     @th.no_grad()
-    def validation_loss(self, n_windows: int = 4096) -> float | None:
-        """Loss of f_R on held-out episodes (a fixed sample of windows), None when there are none."""
-        if self.replay_buffer.n_windows(min(self.policy.window_lengths), validation=True) == 0:
+    def validation_errors(self, n_windows: int = 4096) -> dict[str, float] | None:
+        """
+        Errors of the model on held-out episodes (fixed samples of windows), None when there are none:
+        ``val_loss``, the training loss of f_R; ``val_state_error``, the mean squared error of s~_{t+R'} in units of
+        the state's std, which compares predictors whatever their target (``predict_delta`` or not); and over whole
+        plans of H steps, F_H's ``val_horizon_state_error`` and (reward objective) ``val_horizon_return_error``,
+        the mean absolute error of the predicted return.
+        """
+        buffer, predictor = self.replay_buffer, self.policy.predictor
+        if buffer.n_windows(min(self.policy.window_lengths), validation=True) == 0:
             return None
-        rng = np.random.default_rng(0)
-        return self._window_loss(self._sample_windows(n_windows, validation=True, rng=rng)).item()
+        windows = self._sample_windows(n_windows, validation=True, rng=np.random.default_rng(0))
+        states, actions, n_steps, next_states, _ = windows
+        predicted_states, _ = predictor(states, actions, n_steps)
+        state_std = predictor.obs_normalizer.std
+        errors = {
+            "val_loss": self._window_loss(windows).item(),
+            "val_state_error": ((predicted_states - next_states) / state_std).pow(2).mean().item(),
+        }
+        if buffer.n_windows(self.horizon, validation=True) > 0:
+            plans = buffer.sample_windows(n_windows, self.horizon, [self.horizon], np.random.default_rng(1), True)
+            final_states, returns = predictor.rollout(self._tensor(plans.states), self._tensor(plans.actions))
+            errors["val_horizon_state_error"] = (
+                ((final_states - self._tensor(plans.next_states)) / state_std).pow(2).mean().item()
+            )
+            if returns is not None:
+                errors["val_horizon_return_error"] = (returns - self._tensor(plans.reward_sums)).abs().mean().item()
+        return errors
 
     def _sample_windows(self, batch_size: int, validation: bool, rng: np.random.Generator | None = None):
         samples = self.replay_buffer.sample_windows(
