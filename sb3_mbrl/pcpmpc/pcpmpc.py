@@ -66,13 +66,13 @@ class PCPMPC(BaseAlgorithm):
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": PCPMPCPolicy}
     policy: PCPMPCPolicy
     # learn(total_timesteps=None) trains this many env steps
-    default_total_timesteps: ClassVar[int] = 100_000
+    default_total_timesteps: ClassVar[int] = 50_000
 
     def __init__(
         self,
         policy: str | type[PCPMPCPolicy] | GymEnv = "MlpPolicy",
         env: GymEnv | str | None = None,
-        plan_range: int = 25,
+        plan_range: int = 50,
         horizon: int = 100,
         n_candidates: int = 50,
         n_elites: int = 5,
@@ -81,7 +81,7 @@ class PCPMPC(BaseAlgorithm):
         objective: str = "reward",
         x_index: int | None = None,
         predictor: str = "pcp",
-        episodes_per_iteration: int = 5,
+        episodes_per_iteration: int = 4,
         n_random_episodes: int = 5,
         n_epochs: int = 10,
         batch_size: int = 256,

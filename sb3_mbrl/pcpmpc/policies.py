@@ -48,7 +48,7 @@ class PCPMPCPolicy(BasePolicy):
         observation_space: spaces.Box,
         action_space: spaces.Box,
         lr_schedule: Schedule,
-        plan_range: int = 25,
+        plan_range: int = 50,
         horizon: int = 100,
         n_candidates: int = 50,
         n_elites: int = 5,
