@@ -17,8 +17,8 @@ setup(
         # a range: with torch==2.13.0 (CPU build) already installed nothing more is pulled
         "torch>=2.3",
         "gymnasium[mujoco]>=1.0,<2",
-        # 3.17 and 4.x print a deprecation warning for Swimmer's XML (compiler settotalmass)
-        "mujoco>=3.2,<3.17",
+        # 3.16 and newer print a deprecation warning for HalfCheetah's XML (compiler settotalmass)
+        "mujoco>=3.2,<3.16",
         "tensorboard>=2.9",
         "tqdm",
         "rich",
