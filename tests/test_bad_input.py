@@ -74,9 +74,9 @@ def test_diverging_fit_stops_with_clear_error_and_restores_the_predictor(tmp_pat
     model = PCPMPC(short_swimmer(), seed=0, **{**TINY, "learning_rate": 1e12})
     model.learn(total_timesteps=500)  # random episodes only: no fit yet
     saved = _saved_files(model, tmp_path)
-    before = {k: v.clone() for k, v in model.policy.predictor.net.state_dict().items()}
+    before = {k: v.clone() for k, v in model.policy.predictor.state_dict().items()}
     with pytest.raises(RuntimeError, match="fit diverged"):
         model.learn(total_timesteps=100, reset_num_timesteps=False)
-    after = model.policy.predictor.net.state_dict()
+    after = model.policy.predictor.state_dict()  # weights and normalisers as before the fit
     assert all(th.equal(before[k], after[k]) for k in before)
     assert {name: (tmp_path / name).read_bytes() for name in saved} == saved

@@ -171,7 +171,7 @@ class PCPMPC(BaseAlgorithm):
         self.replay_buffer = TrajectoryBuffer(
             self.policy.obs_dim, self.policy.act_dim, self.buffer_size, self.validation_fraction
         )
-        self._plan_state: np.ndarray | None = None
+        self._plan_state: th.Tensor | None = None  # warm start of the envs being trained on
         self._open_episodes: list[dict[str, list]] | None = None
 
     # ---------------------------------------------------------------- Algorithm 1
@@ -228,9 +228,9 @@ class PCPMPC(BaseAlgorithm):
             raise RuntimeError(f"the dataset has no window of {min(lengths)} steps to fit the predictor on")
         policy.set_training_mode(True)
         self._update_learning_rate(policy.optimizer)
-        statistics = self._sample_windows(min(n_windows, 20_000), validation=False)
-        predictor.fit_normalizers(self._tensor(buffer.states()), statistics[0], statistics[3], statistics[4])
         last_good = copy.deepcopy((predictor.state_dict(), policy.optimizer.state_dict()))
+        states, _, _, next_states, reward_sums = self._sample_windows(min(n_windows, 20_000), validation=False)
+        predictor.fit_normalizers(self._tensor(buffer.states()), states, next_states, reward_sums)
         n_batches = max(1, -(-n_windows // self.batch_size))
         losses = []
         for _ in range(self.n_epochs):
@@ -317,24 +317,21 @@ class PCPMPC(BaseAlgorithm):
         callback.on_rollout_start()
         n_ended, planning_seconds, n_planned = 0, 0.0, 0
         while n_ended < n_episodes and self.num_timesteps < total_timesteps:
-            observations = self._last_obs
             if random_policy:
-                actions = self._random_actions()
+                actions = self._tensor(self._random_actions())
             else:
                 start = time.perf_counter()
-                obs_tensor = self._tensor(np.asarray(observations)).reshape(self.n_envs, -1)
-                warm_start = None if self._plan_state is None else self._tensor(self._plan_state)
-                mask = None if warm_start is None else ~self._tensor(self._last_episode_starts)
-                actions_tensor, elites = self.policy.plan(obs_tensor, warm_start, mask)
-                actions = actions_tensor.cpu().numpy()
-                self._plan_state = elites.cpu().numpy()
+                observations = self._tensor(np.asarray(self._last_obs)).reshape(self.n_envs, -1)
+                mask = None if self._plan_state is None else ~self._tensor(self._last_episode_starts)
+                # the elites stay on the device from one step to the next
+                actions, self._plan_state = self.policy.plan(observations, self._plan_state, mask)
                 planning_seconds += time.perf_counter() - start
                 n_planned += 1
-            env_actions = self.policy.scale_action(self._tensor(actions)).cpu().numpy()
+            env_actions = self.policy.scale_action(actions).cpu().numpy()
             new_obs, rewards, dones, infos = self.env.step(env_actions.reshape(self.n_envs, *self.action_space.shape))
             self.num_timesteps += self.n_envs
             self._update_info_buffer(infos, dones)
-            n_ended += self._record_step(actions, new_obs, rewards, dones, infos)
+            n_ended += self._record_step(actions.cpu().numpy(), new_obs, rewards, dones, infos)
             self._last_obs, self._last_episode_starts = new_obs, dones
             callback.update_locals(locals())
             if not callback.on_step():
