@@ -29,8 +29,18 @@ from sb3_mbrl import PCPMPC  # noqa: E402
 from sb3_mbrl.common.evaluation import UniformRandomPolicy, evaluate  # noqa: E402
 from sb3_mbrl.common.reference import reference_lines  # noqa: E402
 
-FIELDS = ["seed", "timesteps", "episodes", "eval_mean", "eval_std", "wall_s", "val_loss", "val_state_error",
-          "val_horizon_state_error", "val_horizon_return_error"]
+FIELDS = [
+    "seed",
+    "timesteps",
+    "episodes",
+    "eval_mean",
+    "eval_std",
+    "wall_s",
+    "val_loss",
+    "val_state_error",
+    "val_horizon_state_error",
+    "val_horizon_return_error",
+]
 
 
 class EvalCheckpointCallback(BaseCallback):
@@ -114,8 +124,12 @@ def plot(rows: list[dict], env_id: str, title: str, png: Path, random_return: fl
     steps = sorted({int(row["timesteps"]) for row in rows})
     per_step = [[float(row["eval_mean"]) for row in rows if int(row["timesteps"]) == step] for step in steps]
     ax.plot(steps, [np.mean(v) for v in per_step], marker="o", label="PCPMPC (mean over seeds)")
-    ax.fill_between(steps, [min(v) for v in per_step], [max(v) for v in per_step], alpha=0.25, label="min-max over seeds")
-    for (method, value), style in zip(reference_lines(env_id).items(), ["--", ":", "-.", (0, (1, 3)), (0, (5, 5)), "--"]):
+    ax.fill_between(
+        steps, [min(v) for v in per_step], [max(v) for v in per_step], alpha=0.25, label="min-max over seeds"
+    )
+    for (method, value), style in zip(
+        reference_lines(env_id).items(), ["--", ":", "-.", (0, (1, 3)), (0, (5, 5)), "--"]
+    ):
         ax.axhline(value, linestyle=style, color="gray", linewidth=1)
         ax.annotate(method, (steps[-1], value), fontsize=7, ha="right", va="bottom", color="gray")
     if random_return is not None:
@@ -158,7 +172,9 @@ def main() -> None:
     for seed in args.seeds:
         rows += run_seed(args, hyperparams, seed, Path(args.work_dir) / name / f"seed_{seed}")
     random_env = make_vec_env(args.env, n_envs=args.eval_episodes, seed=20_000)
-    random_mean, random_std = evaluate(UniformRandomPolicy(random_env.action_space, seed=0), random_env, args.eval_episodes)
+    random_mean, random_std = evaluate(
+        UniformRandomPolicy(random_env.action_space, seed=0), random_env, args.eval_episodes
+    )
 
     os.makedirs(args.output_dir, exist_ok=True)
     csv_out, png_out = Path(args.output_dir) / f"{name}.csv", Path(args.output_dir) / f"{name}.png"
@@ -167,11 +183,19 @@ def main() -> None:
         writer.writeheader()
         writer.writerows(rows)
     settings = ", ".join(f"{key}={value}" for key, value in hyperparams.items()) or "defaults"
-    plot(rows, args.env, f"PCPMPC on {args.env} ({settings}; n_envs={args.n_envs}, seeds {args.seeds})", png_out, random_mean)
+    plot(
+        rows,
+        args.env,
+        f"PCPMPC on {args.env} ({settings}; n_envs={args.n_envs}, seeds {args.seeds})",
+        png_out,
+        random_mean,
+    )
     final = [float(row["eval_mean"]) for row in rows if int(row["timesteps"]) == max(int(r["timesteps"]) for r in rows)]
     best = max(float(row["eval_mean"]) for row in rows)
-    print(f"{args.env} [{settings}]: final eval return {np.mean(final):.1f} (seeds: {final}), best {best:.1f}, "
-          f"random policy {random_mean:.1f} +/- {random_std:.1f}")
+    print(
+        f"{args.env} [{settings}]: final eval return {np.mean(final):.1f} (seeds: {final}), best {best:.1f}, "
+        f"random policy {random_mean:.1f} +/- {random_std:.1f}"
+    )
     print(f"wrote {csv_out} and {png_out}")
 
 

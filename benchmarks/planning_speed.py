@@ -66,10 +66,19 @@ def main() -> None:
             for n_envs in (1, 8):
                 timings = {}
                 for plan_range in (50, 1):
-                    policy = PCPMPCPolicy(
-                        observation_space, action_space, lambda _: 1e-3, plan_range=plan_range,
-                        horizon=args.horizon, net_arch=net_arch, activation_fn=nn.SELU,
-                    ).to(args.device).eval()
+                    policy = (
+                        PCPMPCPolicy(
+                            observation_space,
+                            action_space,
+                            lambda _: 1e-3,
+                            plan_range=plan_range,
+                            horizon=args.horizon,
+                            net_arch=net_arch,
+                            activation_fn=nn.SELU,
+                        )
+                        .to(args.device)
+                        .eval()
+                    )
                     observations = th.randn(n_envs, args.obs_dim, device=args.device)
                     _, elites = policy.plan(observations)
                     repeats = 20 if plan_range > 1 else 3
@@ -80,8 +89,12 @@ def main() -> None:
                     flops = n_calls * forward_flops(policy, n_envs * policy.n_candidates)
                     plan_steps = n_envs * policy.n_candidates * args.horizon * policy.cem_iterations
                     row = {
-                        "net": net_name, "n_envs": n_envs, "plan_range": plan_range, "horizon": args.horizon,
-                        "ms_per_action": round(1000 * plan_s, 3), "plan_steps_per_s": round(plan_steps / plan_s),
+                        "net": net_name,
+                        "n_envs": n_envs,
+                        "plan_range": plan_range,
+                        "horizon": args.horizon,
+                        "ms_per_action": round(1000 * plan_s, 3),
+                        "plan_steps_per_s": round(plan_steps / plan_s),
                         "score_gflops": round(flops / score_s / 1e9, 1),
                         "fraction_of_matmul": round(flops / score_s / peak, 3),
                     }

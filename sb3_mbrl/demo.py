@@ -37,7 +37,9 @@ def main(argv: list[str] | None = None) -> None:
 
     eval_env = make_vec_env(args.env, n_envs=args.eval_episodes, seed=args.seed + 1000)
     mean, std = evaluate(model, eval_env, args.eval_episodes)
-    random_mean, random_std = evaluate(UniformRandomPolicy(eval_env.action_space, args.seed), eval_env, args.eval_episodes)
+    random_mean, random_std = evaluate(
+        UniformRandomPolicy(eval_env.action_space, args.seed), eval_env, args.eval_episodes
+    )
     print(f"\n{args.env}: {model.num_timesteps} env steps in {train_seconds / 60:.1f} min, model saved to {save_path}")
     print(f"evaluation return over {args.eval_episodes} episodes (deterministic):")
     print(f"  PCPMPC        {mean:9.1f} +/- {std:.1f}")

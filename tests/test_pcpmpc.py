@@ -9,7 +9,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
 
 from sb3_mbrl import PCPMPC
-from tests.conftest import TINY, NonFiniteAfter, short_swimmer
+from tests.conftest import TINY, short_swimmer
 
 
 def test_constructor_forms(swimmer):
@@ -32,7 +32,9 @@ def test_predict_with_two_envs_and_state():
     np.testing.assert_array_equal(state, same_state)
     # with state: deterministic given (observation, state, episode_start); a reset drops the warm start
     warm, _ = model.predict(obs, state=state, episode_start=np.zeros(2, bool), deterministic=True)
-    np.testing.assert_array_equal(warm, model.predict(obs, state=state, episode_start=np.zeros(2, bool), deterministic=True)[0])
+    np.testing.assert_array_equal(
+        warm, model.predict(obs, state=state, episode_start=np.zeros(2, bool), deterministic=True)[0]
+    )
     reset, _ = model.predict(obs, state=state, episode_start=np.ones(2, bool), deterministic=True)
     np.testing.assert_array_equal(reset, actions)
     with pytest.raises(ValueError, match="state must be the warm-start plans of shape"):
@@ -42,7 +44,9 @@ def test_predict_with_two_envs_and_state():
 
 
 def test_actions_are_mapped_onto_the_action_space():
-    env = gym.wrappers.RescaleAction(short_swimmer(), min_action=np.array([0.0, -3.0]), max_action=np.array([2.0, -1.0]))
+    env = gym.wrappers.RescaleAction(
+        short_swimmer(), min_action=np.array([0.0, -3.0]), max_action=np.array([2.0, -1.0])
+    )
     model = PCPMPC(env, seed=0, **TINY)
     actions, _ = model.predict(np.zeros((64, 8)))
     assert (actions[:, 0] >= 0).all() and (actions[:, 0] <= 2).all()
@@ -63,7 +67,14 @@ def test_short_learn_lowers_validation_loss_and_logs(tmp_path):
             layer.reset_parameters()
     assert fitted < 0.5 * model.validation_errors()["val_loss"]
     progress = pd.read_csv(tmp_path / "progress.csv")
-    for key in ["train/loss", "train/val_loss", "train/val_state_error", "rollout/ep_rew_mean", "rollout/planning_ms_per_step", "time/fps"]:
+    for key in [
+        "train/loss",
+        "train/val_loss",
+        "train/val_state_error",
+        "rollout/ep_rew_mean",
+        "rollout/planning_ms_per_step",
+        "time/fps",
+    ]:
         assert progress[key].notna().all(), key
     assert list(tmp_path.glob("events.out.tfevents*"))
 

@@ -52,7 +52,7 @@ def test_warm_start_seeds_the_first_round():
     previous = th.cat([optimum[:, :, :horizon], th.zeros(1, 1, horizon, 1)], dim=1)
     shifted = planner.shift(previous)
     assert th.equal(shifted[:, 0, :-1], optimum[:, 0, 1:horizon])
-    first_action, elites = planner.plan(score, 1, warm_start=shifted)
+    _, elites = planner.plan(score, 1, warm_start=shifted)
     assert th.allclose(elites[0, 0, :-1], optimum[0, 0, 1:horizon])
     _, cold = planner.plan(score, 1, warm_start=shifted, warm_start_mask=th.tensor([False]))
     assert score(cold[:, :1]).item() < score(elites[:, :1]).item()

@@ -107,7 +107,9 @@ class TrajectoryBuffer:
             starts = np.concatenate([[0], np.cumsum(lengths + 1)[:-1]]).astype(np.int64)
             states = np.concatenate([s for s, _, _ in chosen]) if chosen else np.zeros((0, self.obs_dim), np.float32)
             pad_action = np.zeros((1, self.act_dim), np.float32)
-            actions = np.concatenate([np.concatenate([a, pad_action]) for _, a, _ in chosen]) if chosen else states[:, :0]
+            actions = (
+                np.concatenate([np.concatenate([a, pad_action]) for _, a, _ in chosen]) if chosen else states[:, :0]
+            )
             rewards = np.concatenate([np.append(r, 0.0) for _, _, r in chosen]) if chosen else np.zeros(0)
             reward_cumsum = np.concatenate([[0.0], np.cumsum(rewards, dtype=np.float64)])
             self._flat_cache[validation] = _FlatSplit(states, actions, reward_cumsum, starts, lengths)

@@ -98,16 +98,24 @@ class CEMPlanner:
             if warm_start_mask is not None:
                 warm_start = th.where(warm_start_mask[:, None, None, None], warm_start, seeded)
             plans = th.cat([warm_start, plans[:, self.n_elites :]], dim=1)
-        n_resampled = self.n_candidates - self.n_elites
-        for iteration in range(self.n_iterations):
-            if iteration > 0:
-                mean = elites.mean(dim=1, keepdim=True)
-                std = elites.std(dim=1, keepdim=True, correction=0)
-                noise = th.randn(
-                    n_envs, n_resampled, self.horizon, self.act_dim, generator=generator, device=plans.device
-                )
-                plans = th.cat([elites, (mean + std * noise).clamp_(-1.0, 1.0)], dim=1)
-            scores = th.nan_to_num(score_fn(plans), nan=-th.inf)
-            elite_index = th.topk(scores, self.n_elites, dim=1).indices
-            elites = th.take_along_dim(plans, elite_index[:, :, None, None], dim=1)
+        elites = self._elites(score_fn, plans)
+        for _ in range(self.n_iterations - 1):
+            # keep the K best, resample N - K from N(mean, std) of the elites, per step and action dimension
+            mean = elites.mean(dim=1, keepdim=True)
+            std = elites.std(dim=1, keepdim=True, correction=0)
+            noise = th.randn(
+                n_envs,
+                self.n_candidates - self.n_elites,
+                self.horizon,
+                self.act_dim,
+                generator=generator,
+                device=plans.device,
+            )
+            elites = self._elites(score_fn, th.cat([elites, (mean + std * noise).clamp_(-1.0, 1.0)], dim=1))
         return elites[:, 0, 0], elites
+
+    def _elites(self, score_fn: ScoreFn, plans: th.Tensor) -> th.Tensor:
+        """The ``n_elites`` best plans of each env, best first, ``(n_envs, n_elites, horizon, act_dim)``."""
+        scores = th.nan_to_num(score_fn(plans), nan=-th.inf)
+        elite_index = th.topk(scores, self.n_elites, dim=1).indices
+        return th.take_along_dim(plans, elite_index[:, :, None, None], dim=1)

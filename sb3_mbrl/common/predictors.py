@@ -94,7 +94,9 @@ class PlanConditionalPredictor(nn.Module):
         """Training targets in normalised space, ``(batch, output_dim)``."""
         return self.target_normalizer.normalize(self._raw_targets(states, next_states, reward_sums))
 
-    def forward_normalized(self, states: th.Tensor, actions: th.Tensor, n_steps: th.Tensor | int | None = None) -> th.Tensor:
+    def forward_normalized(
+        self, states: th.Tensor, actions: th.Tensor, n_steps: th.Tensor | int | None = None
+    ) -> th.Tensor:
         """
         :param states: s_t, ``(batch, obs_dim)``
         :param actions: a_t..a_{t+R'-1}, ``(batch, R', act_dim)`` with R' <= plan_range (zero-padded if shorter)

@@ -111,7 +111,9 @@ class PCPMPC(BaseAlgorithm):
         if predictor not in PREDICTORS:
             raise ValueError(f"predictor must be one of {tuple(PREDICTORS)}, got {predictor!r}")
         if objective == "x_progress" and not isinstance(x_index, (int, np.integer)):
-            raise ValueError(f"objective='x_progress' needs x_index, the int index of x in the observation, got {x_index!r}")
+            raise ValueError(
+                f"objective='x_progress' needs x_index, the int index of x in the observation, got {x_index!r}"
+            )
         if env is not None:
             env = _make_env(env)
             _check_spaces(env.observation_space, env.action_space, objective, x_index)
@@ -382,7 +384,9 @@ class PCPMPC(BaseAlgorithm):
             self.replay_buffer.add_episode(episode["states"], episode["actions"], episode["rewards"])
         if self._last_obs is not None:
             # the envs go on from their current observations as fresh segments
-            self._open_episodes = [{"states": [obs], "actions": [], "rewards": []} for obs in np.asarray(self._last_obs)]
+            self._open_episodes = [
+                {"states": [obs], "actions": [], "rewards": []} for obs in np.asarray(self._last_obs)
+            ]
 
     def dump_logs(self, iteration: int) -> None:
         """Write the iteration's logs (stdout, TensorBoard)."""
@@ -460,4 +464,6 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space, o
     if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
         raise ValueError(f"env: PCPMPC needs a Box action space with finite bounds, got {action_space}")
     if objective == "x_progress" and not 0 <= x_index < observation_space.shape[0]:
-        raise ValueError(f"x_index must be in [0, {observation_space.shape[0]}) for this observation space, got {x_index}")
+        raise ValueError(
+            f"x_index must be in [0, {observation_space.shape[0]}) for this observation space, got {x_index}"
+        )

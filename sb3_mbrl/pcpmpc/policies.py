@@ -226,4 +226,5 @@ class PCPMPCPolicy(BasePolicy):
             actions = actions.squeeze(axis=0)
         return actions, elites.cpu().numpy()
 
+
 MlpPolicy = PCPMPCPolicy
