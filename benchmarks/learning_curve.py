@@ -10,7 +10,6 @@ finished seeds and continues an interrupted one from its last checkpoint.
 """
 
 import argparse
-import ast
 import csv
 import os
 import time
@@ -24,6 +23,8 @@ import numpy as np  # noqa: E402
 import torch as th  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
+
+from common import add_hyperparams_argument, parse_hyperparams  # noqa: E402
 
 from sb3_mbrl import PCPMPC  # noqa: E402
 from sb3_mbrl.common.evaluation import UniformRandomPolicy, evaluate  # noqa: E402
@@ -151,7 +152,7 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--n-envs", type=int, default=4)
-    parser.add_argument("-p", "--hyperparams", nargs="*", default=[], help="PCPMPC overrides, key=python_literal")
+    add_hyperparams_argument(parser)
     parser.add_argument("--tag", default="default", help="name of this configuration in the outputs")
     parser.add_argument("--work-dir", default="benchmarks/out", help="checkpoints and per-seed CSVs (not in git)")
     parser.add_argument("--output-dir", default="docs", help="combined CSV and PNG")
@@ -162,10 +163,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.threads:
         th.set_num_threads(args.threads)
-    hyperparams = {}
-    for item in args.hyperparams:
-        key, _, value = item.partition("=")
-        hyperparams[key] = ast.literal_eval(value)
+    hyperparams = parse_hyperparams(args.hyperparams)
 
     name = f"learning_curve_{args.env}_{args.tag}"
     rows = []

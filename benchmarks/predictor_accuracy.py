@@ -10,11 +10,12 @@ targets), and F_H's state and return errors over the planning horizon. Writes a 
 """
 
 import argparse
-import ast
 import csv
 
 import torch as th
 from stable_baselines3.common.logger import configure
+
+from common import add_hyperparams_argument, parse_hyperparams
 
 from sb3_mbrl import PCPMPC
 
@@ -25,11 +26,11 @@ def main() -> None:
     parser.add_argument("--dataset", help="a TrajectoryBuffer saved by save_replay_buffer (default: random episodes)")
     parser.add_argument("--random-episodes", type=int, default=40)
     parser.add_argument("--fits", type=int, default=8, help="fits of n_epochs each")
-    parser.add_argument("-p", "--hyperparams", nargs="*", default=[], help="PCPMPC overrides, key=python_literal")
+    add_hyperparams_argument(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="docs/predictor_accuracy.csv")
     args = parser.parse_args()
-    hyperparams = {key: ast.literal_eval(value) for key, _, value in (item.partition("=") for item in args.hyperparams)}
+    hyperparams = parse_hyperparams(args.hyperparams)
 
     dataset = None
     rows = []

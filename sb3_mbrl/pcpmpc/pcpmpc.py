@@ -274,24 +274,40 @@ class PCPMPC(BaseAlgorithm):
         windows = self._sample_windows(n_windows, validation=True, rng=np.random.default_rng(0))
         states, actions, n_steps, next_states, _ = windows
         predicted_states, _ = predictor(states, actions, n_steps)
-        state_std = predictor.obs_normalizer.std
         errors = {
             "val_loss": self._window_loss(windows).item(),
-            "val_state_error": ((predicted_states - next_states) / state_std).pow(2).mean().item(),
+            "val_state_error": self._scaled_state_error(predicted_states, next_states),
         }
         if buffer.n_windows(self.horizon, validation=True) > 0:
-            plans = buffer.sample_windows(n_windows, self.horizon, [self.horizon], np.random.default_rng(1), True)
-            final_states, returns = predictor.rollout(self._tensor(plans.states), self._tensor(plans.actions))
-            errors["val_horizon_state_error"] = (
-                ((final_states - self._tensor(plans.next_states)) / state_std).pow(2).mean().item()
+            states, plans, _, final_states, returns = self._sample_windows(
+                n_windows, validation=True, rng=np.random.default_rng(1), window_length=self.horizon
             )
-            if returns is not None:
-                errors["val_horizon_return_error"] = (returns - self._tensor(plans.reward_sums)).abs().mean().item()
+            predicted_final_states, predicted_returns = predictor.rollout(states, plans)
+            errors["val_horizon_state_error"] = self._scaled_state_error(predicted_final_states, final_states)
+            if predicted_returns is not None:
+                errors["val_horizon_return_error"] = (predicted_returns - returns).abs().mean().item()
         return errors
 
-    def _sample_windows(self, batch_size: int, validation: bool, rng: np.random.Generator | None = None):
+    def _scaled_state_error(self, predicted: th.Tensor, true: th.Tensor) -> float:
+        """Mean squared error of states in units of each dimension's std."""
+        return ((predicted - true) / self.policy.predictor.obs_normalizer.std).pow(2).mean().item()
+
+    def _sample_windows(
+        self,
+        batch_size: int,
+        validation: bool,
+        rng: np.random.Generator | None = None,
+        window_length: int | None = None,
+    ) -> tuple[th.Tensor, ...]:
+        """
+        Windows of D as tensors: f_R's training windows (R' from ``policy.window_lengths``, padded to R), or with
+        ``window_length`` whole plans of exactly that many steps.
+        """
+        plan_range, lengths = (
+            (self.plan_range, self.policy.window_lengths) if window_length is None else (window_length, [window_length])
+        )
         samples = self.replay_buffer.sample_windows(
-            batch_size, self.plan_range, self.policy.window_lengths, self._rng if rng is None else rng, validation
+            batch_size, plan_range, lengths, self._rng if rng is None else rng, validation
         )
         return tuple(self._tensor(array) for array in samples)
 
@@ -367,7 +383,7 @@ class PCPMPC(BaseAlgorithm):
             episode["states"].append(next_obs)
             if dones[env_index]:
                 self.replay_buffer.add_episode(episode["states"], episode["actions"], episode["rewards"])
-                self._open_episodes[env_index] = {"states": [new_obs[env_index]], "actions": [], "rewards": []}
+                self._open_episodes[env_index] = _open_episode(new_obs[env_index])
                 n_ended += 1
         return n_ended
 
@@ -375,7 +391,7 @@ class PCPMPC(BaseAlgorithm):
         observations = np.asarray(self._last_obs).reshape(self.n_envs, -1)
         if not np.isfinite(observations).all():
             raise ValueError("the env's reset returned a non-finite observation")
-        self._open_episodes = [{"states": [obs], "actions": [], "rewards": []} for obs in observations]
+        self._open_episodes = [_open_episode(obs) for obs in observations]
         self._plan_state = None
         self._last_episode_starts = np.ones(self.n_envs, dtype=bool)
 
@@ -384,9 +400,7 @@ class PCPMPC(BaseAlgorithm):
             self.replay_buffer.add_episode(episode["states"], episode["actions"], episode["rewards"])
         if self._last_obs is not None:
             # the envs go on from their current observations as fresh segments
-            self._open_episodes = [
-                {"states": [obs], "actions": [], "rewards": []} for obs in np.asarray(self._last_obs)
-            ]
+            self._open_episodes = [_open_episode(obs) for obs in np.asarray(self._last_obs)]
 
     def dump_logs(self, iteration: int) -> None:
         """Write the iteration's logs (stdout, TensorBoard)."""
@@ -435,6 +449,11 @@ class PCPMPC(BaseAlgorithm):
                 f"this model has {self.policy.obs_dim}, {self.policy.act_dim}"
             )
         self.replay_buffer = buffer
+
+
+def _open_episode(observation: np.ndarray) -> dict[str, list]:
+    """An episode being collected, starting at ``observation``."""
+    return {"states": [observation], "actions": [], "rewards": []}
 
 
 def _with_suffix(path: str | pathlib.Path, suffix: str) -> pathlib.Path:
