@@ -11,6 +11,11 @@ PAPER_RETURNS: dict[str, dict[str, float]] = {
     "ground truth + CEM N=50 (paper)": {"Swimmer": 146.0, "HalfCheetah": 4900.0},
     "PPO (paper, Kostrikov)": {"Swimmer": 118.0, "HalfCheetah": 3500.0},
 }
+# paper Fig. 4: ground truth + CEM (N=50, K=5, 3 rounds), horizon -> return; HalfCheetah with action noise in planning
+PAPER_HORIZON_RETURNS: dict[str, dict[int, float]] = {
+    "Swimmer": {10: 33.0, 50: 112.0, 100: 144.0, 150: 165.0, 200: 155.0},
+    "HalfCheetah": {20: 4930.0, 30: 8720.0, 40: 10360.0, 50: 3700.0, 100: 1960.0},
+}
 ZOO_RETURNS: dict[str, dict[str, float]] = {
     "PPO (rl-zoo, 1M steps)": {"Swimmer": 281.6, "HalfCheetah": 5819.0},
     "SAC (rl-zoo, 1M steps)": {"Swimmer": 345.6, "HalfCheetah": 9536.0},

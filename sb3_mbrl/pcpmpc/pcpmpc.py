@@ -21,6 +21,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
 from sb3_mbrl.common.buffers import TrajectoryBuffer
+from sb3_mbrl.common.simulator import PhysicsStateObservation
 from sb3_mbrl.pcpmpc.policies import OBJECTIVES, PREDICTORS, PCPMPCPolicy
 
 SelfPCPMPC = TypeVar("SelfPCPMPC", bound="PCPMPC")
@@ -33,6 +34,12 @@ class PCPMPC(BaseAlgorithm):
 
     ``PCPMPC("Swimmer-v5")`` and ``PCPMPC("MlpPolicy", "Swimmer-v5")`` are the same thing.
 
+    ``PCPMPC("HalfCheetah-v5", predictor="mujoco")`` plans with the simulator itself (ground-truth MPC, paper 3.2):
+    it acts well from the start and ``learn`` collects planner episodes without fitting anything. The planner reads
+    the simulator's state from the observation: env ids and ``gym.Env`` s are wrapped in ``PhysicsStateObservation``
+    here; a ``VecEnv`` must be built with it (``make_vec_env(id, wrapper_class=PhysicsStateObservation)``), and so
+    must any env given to ``evaluate_policy`` or the zoo's ``enjoy`` (``env_wrapper`` in the hyperparameters).
+
     :param policy: the policy (``"MlpPolicy"``), or the env when it is the only argument
     :param env: env id, ``gym.Env`` or ``VecEnv`` (``n_envs >= 1``): 1-D Box observations, bounded Box actions
     :param plan_range: R, steps predicted by one application of f_R (paper: 50 Swimmer, 5 HalfCheetah; 1 = ACP)
@@ -44,8 +51,10 @@ class PCPMPC(BaseAlgorithm):
     :param objective: ``"reward"``: maximise the predicted sum of env rewards over H (any env);
         ``"x_progress"``: the paper's sparse objective r^(s_{t+H}) = s~_{t+H}[x_index]
     :param x_index: index of the x coordinate in the observation, for ``objective="x_progress"`` (MuJoCo locomotion
-        envs need ``exclude_current_positions_from_observation=False``; then it is 0)
-    :param predictor: the model, ``"pcp"`` (plan-conditional predictor)
+        envs need ``exclude_current_positions_from_observation=False``; then it is 0); the simulator uses qpos[0]
+    :param predictor: the model, ``"pcp"`` (plan-conditional predictor) or ``"mujoco"`` (the simulator, exact)
+    :param planning_action_noise: std of Gaussian noise on the model's actions during planning only, in [-1, 1]
+        units (the paper's handicap of the simulator on HalfCheetah, 3.2 footnote 3); 0: none
     :param episodes_per_iteration: M, planner episodes collected between two fits (paper 100)
     :param n_random_episodes: episodes of the random policy (plans from C, open loop) that start the dataset D
     :param n_epochs: passes over the training windows per fit (paper 10)
@@ -81,6 +90,7 @@ class PCPMPC(BaseAlgorithm):
         objective: str = "reward",
         x_index: int | None = None,
         predictor: str = "pcp",
+        planning_action_noise: float = 0.0,
         episodes_per_iteration: int = 4,
         n_random_episodes: int = 5,
         n_epochs: int = 10,
@@ -109,14 +119,18 @@ class PCPMPC(BaseAlgorithm):
         if objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
         if predictor not in PREDICTORS:
-            raise ValueError(f"predictor must be one of {tuple(PREDICTORS)}, got {predictor!r}")
-        if objective == "x_progress" and not isinstance(x_index, (int, np.integer)):
+            raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
+        if not (np.isfinite(planning_action_noise) and planning_action_noise >= 0):
+            raise ValueError(f"planning_action_noise must be a finite std >= 0, got {planning_action_noise}")
+        if objective == "x_progress" and predictor != "mujoco" and not isinstance(x_index, (int, np.integer)):
             raise ValueError(
                 f"objective='x_progress' needs x_index, the int index of x in the observation, got {x_index!r}"
             )
         if env is not None:
-            env = _make_env(env)
-            _check_spaces(env.observation_space, env.action_space, objective, x_index)
+            env = _make_env(env, predictor)
+            _check_spaces(
+                env.observation_space, env.action_space, objective, None if predictor == "mujoco" else x_index
+            )
 
         super().__init__(
             policy=policy,
@@ -140,6 +154,11 @@ class PCPMPC(BaseAlgorithm):
         self.objective = objective
         self.x_index = x_index
         self.predictor = predictor
+        self.planning_action_noise = planning_action_noise
+        # how to rebuild the simulated env, saved with the model
+        self.simulator_env = (
+            self.env.get_attr("simulator_env")[0] if predictor == "mujoco" and env is not None else None
+        )
         self.episodes_per_iteration = episodes_per_iteration
         self.n_random_episodes = n_random_episodes
         self.n_epochs = n_epochs
@@ -168,6 +187,8 @@ class PCPMPC(BaseAlgorithm):
             x_index=self.x_index,
             predictor=self.predictor,
             predict_delta=self.predict_delta,
+            simulator_env=self.simulator_env,
+            planning_action_noise=self.planning_action_noise,
             **self.policy_kwargs,
         ).to(self.device)
         self.replay_buffer = TrajectoryBuffer(
@@ -188,7 +209,8 @@ class PCPMPC(BaseAlgorithm):
     ) -> SelfPCPMPC:
         """
         Algorithm 1: random-policy episodes first, then repeat {fit f_R for ``n_epochs``; collect
-        ``episodes_per_iteration`` episodes with the planner on all envs; aggregate them into D}.
+        ``episodes_per_iteration`` episodes with the planner on all envs; aggregate them into D}. With the simulator
+        as the model there is nothing to fit: no random episodes, only planner episodes aggregated into D.
 
         :param total_timesteps: env steps to train for (random episodes included); None: ``default_total_timesteps``
         :param callback: called once per VecEnv step; training stops when ``on_step()`` returns False
@@ -204,13 +226,14 @@ class PCPMPC(BaseAlgorithm):
         callback.on_training_start(locals(), globals())
         iteration = 0
         # D <- trajectories from the random policy
-        missing_random = self.n_random_episodes - self.replay_buffer.n_episodes_added
+        missing_random = self.n_random_episodes - self.replay_buffer.n_episodes_added if self.policy.learns else 0
         continue_training = missing_random <= 0 or self.collect_episodes(
             callback, missing_random, total_timesteps, random_policy=True
         )
         while continue_training and self.num_timesteps < total_timesteps:
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
-            self.train()  # theta <- argmin E_D ||f_R(s_t, a_t..a_{t+R-1}) - s_{t+R}||^2
+            if self.policy.learns:
+                self.train()  # theta <- argmin E_D ||f_R(s_t, a_t..a_{t+R-1}) - s_{t+R}||^2
             # for m = 1..M: act with p_t = argmax r^(F_H(s_t, .)) and aggregate D <- D u episode
             continue_training = self.collect_episodes(callback, self.episodes_per_iteration, total_timesteps)
             iteration += 1
@@ -339,7 +362,9 @@ class PCPMPC(BaseAlgorithm):
                 actions = self._tensor(self._random_actions())
             else:
                 start = time.perf_counter()
-                observations = self._tensor(np.asarray(self._last_obs)).reshape(self.n_envs, -1)
+                observations = th.as_tensor(
+                    np.asarray(self._last_obs), dtype=self.policy.observation_dtype, device=self.device
+                ).reshape(self.n_envs, -1)
                 mask = None if self._plan_state is None else ~self._tensor(self._last_episode_starts)
                 # the elites stay on the device from one step to the next
                 actions, self._plan_state = self.policy.plan(observations, self._plan_state, mask)
@@ -420,7 +445,7 @@ class PCPMPC(BaseAlgorithm):
         return [*super()._excluded_save_params(), "replay_buffer", "_rng", "_plan_state", "_open_episodes"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.optimizer"], []
+        return ["policy", "policy.optimizer"] if self.policy.learns else ["policy"], []
 
     def save(self, path: str | pathlib.Path | io.BufferedIOBase, *args, **kwargs) -> None:
         """Save the model (``.zip``) atomically: an interrupted save leaves the previous file intact."""
@@ -467,12 +492,30 @@ def _check_positive(**values: int) -> None:
             raise ValueError(f"{name} must be >= 1, got {value}")
 
 
-def _make_env(env: GymEnv | str) -> GymEnv:
+def _make_env(env: GymEnv | str, predictor: str) -> GymEnv:
     if isinstance(env, str):
         import gymnasium as gym
 
-        return gym.make(env)
-    return env if isinstance(env, VecEnv) else _patch_env(env)
+        env = gym.make(env)
+    if isinstance(env, VecEnv):
+        if predictor == "mujoco" and not all(env.env_is_wrapped(PhysicsStateObservation)):
+            raise ValueError(
+                "env: predictor='mujoco' reads the simulator's state from the observation; build the VecEnv with "
+                "make_vec_env(env_id, wrapper_class=sb3_mbrl.common.simulator.PhysicsStateObservation)"
+            )
+        return env
+    env = _patch_env(env)
+    if predictor == "mujoco" and not _is_wrapped(env, PhysicsStateObservation):
+        env = PhysicsStateObservation(env)
+    return env
+
+
+def _is_wrapped(env, wrapper_class: type) -> bool:
+    while hasattr(env, "env"):
+        if isinstance(env, wrapper_class):
+            return True
+        env = env.env
+    return False
 
 
 def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space, objective: str, x_index: int | None):

@@ -1,0 +1,149 @@
+"""The ground-truth model: exact against env.step, usable as an SB3 policy, and the horizon sweep's resumability."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+
+from sb3_mbrl import PCPMPC
+from sb3_mbrl.common.evaluation import UniformRandomPolicy
+from sb3_mbrl.common.simulator import MujocoSimulator, PhysicsStateObservation
+from sb3_mbrl.experiments import horizon_sweep
+
+GT_TINY = dict(predictor="mujoco", horizon=8, n_candidates=16, n_elites=4, policy_kwargs=dict(simulator_threads=2))
+
+
+def env_trajectory(env_id: str, n_warmup: int = 15, n_steps: int = 40, seed: int = 0):
+    """A start state mid-episode, actions from there, and what env.step made of them (up to a termination)."""
+    env = PhysicsStateObservation(gym.make(env_id))
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low, env.action_space.high
+    observation, _ = env.reset(seed=seed)
+    for _ in range(n_warmup):
+        observation, *_ = env.step(rng.uniform(low, high).astype(np.float32))
+    actions = rng.uniform(low, high, size=(n_steps, low.size)).astype(np.float32)  # float32, as SB3 passes them
+    states, rewards, terminations = [], [], []
+    for action in actions:
+        next_observation, reward, terminated, _, _ = env.step(action)
+        states.append(next_observation)
+        rewards.append(reward)
+        terminations.append(terminated)
+        if terminated:
+            break
+    size = MujocoSimulator(env_id, replay=True).state_size
+    return observation[-size:], actions, np.array(states)[:, -size:], np.array(rewards), np.array(terminations)
+
+
+@pytest.mark.parametrize(
+    "env_id, fast",
+    [("Swimmer-v5", True), ("HalfCheetah-v5", True), ("Hopper-v5", True), ("Reacher-v5", False), ("Ant-v5", False)],
+)
+def test_simulator_matches_env_step(env_id, fast):
+    start, actions, env_states, env_rewards, env_terminations = env_trajectory(env_id)
+    simulator = MujocoSimulator(env_id, n_threads=2)
+    assert simulator.fast == fast  # Reacher and Ant reward what the state does not hold: the slow path
+    physics, rewards, terminations = simulator.simulate(start[None], actions[None])
+    n = len(env_rewards)
+    np.testing.assert_allclose(physics[0, :n], env_states[:, : simulator.n_physics], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rewards[0, :n], env_rewards, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(terminations[0, :n], env_terminations)
+
+
+def test_hopper_termination_is_found_and_counted():
+    start, actions, _, env_rewards, env_terminations = env_trajectory("Hopper-v5", n_steps=200)
+    assert env_terminations[-1], "the random actions must make the hopper fall for this test to mean anything"
+    simulator = MujocoSimulator("Hopper-v5", n_threads=2)
+    _, _, terminations = simulator.simulate(start[None], actions[None])
+    assert np.flatnonzero(terminations[0])[0] == len(env_rewards) - 1
+    # the objective sums the rewards up to and including the terminating step, nothing after it
+    np.testing.assert_allclose(simulator.returns(start[None], actions[None]), [env_rewards.sum()], atol=1e-9)
+
+
+def test_fast_path_equals_env_replay_on_a_batch():
+    start, actions, *_ = env_trajectory("HalfCheetah-v5")
+    batch = np.random.default_rng(1).uniform(-1, 1, size=(6, *actions.shape)).astype(np.float32)
+    starts = np.repeat(start[None], len(batch), axis=0)
+    fast = MujocoSimulator("HalfCheetah-v5", n_threads=2).simulate(starts, batch)
+    replay = MujocoSimulator("HalfCheetah-v5", replay=True).simulate(starts, batch)
+    for fast_part, replay_part in zip(fast, replay):
+        np.testing.assert_allclose(fast_part, replay_part, rtol=0, atol=1e-9)
+
+
+def test_ground_truth_mpc_beats_random_on_a_short_halfcheetah_episode():
+    env = gym.make("HalfCheetah-v5", max_episode_steps=60)
+    model = PCPMPC(env, **{**GT_TINY, "n_candidates": 32, "horizon": 10}, seed=0)  # no learn(): the model is exact
+    planner_returns, _ = evaluate_policy(model, model.get_env(), n_eval_episodes=1, deterministic=True)
+    random_env = Monitor(gym.make("HalfCheetah-v5", max_episode_steps=60))
+    random_returns, _ = evaluate_policy(UniformRandomPolicy(env.action_space, seed=0), random_env, n_eval_episodes=5)
+    assert planner_returns > random_returns + 40, (planner_returns, random_returns)
+
+
+def test_works_with_a_vec_env_of_several_envs_and_learns_without_fitting():
+    vec_env = make_vec_env("Swimmer-v5", n_envs=2, wrapper_class=PhysicsStateObservation, env_kwargs={})
+    model = PCPMPC(vec_env, **GT_TINY, seed=0)
+    actions, state = model.predict(vec_env.reset(), deterministic=True)
+    assert actions.shape == (2, 2) and state.shape == (2, 4, 8, 2)
+    model.learn(total_timesteps=40)
+    assert model.num_timesteps == 40 and model._n_updates == 0  # nothing to fit, no random episodes
+    assert model.replay_buffer.n_episodes_added == 2  # the two unfinished planner episodes, closed by learn()
+
+
+def test_planning_action_noise_acts_inside_the_planner_only():
+    env = gym.make("HalfCheetah-v5", max_episode_steps=20)
+    noisy = PCPMPC(env, **GT_TINY, planning_action_noise=0.3, seed=0)
+    clean = PCPMPC(gym.make("HalfCheetah-v5"), **GT_TINY, seed=0)
+    observation = th.as_tensor(noisy.get_env().reset(), dtype=th.float64)
+    plans = noisy.policy.planner.sample_candidates(1, 16, generator=th.Generator().manual_seed(0))
+    noise_seed = th.Generator().manual_seed(1)
+    assert not th.equal(noisy.policy.score(observation, plans, noise_seed), clean.policy.score(observation, plans))
+    # the action sent to the env is the first action of the best (noise-free) plan the planner kept
+    action, elites = noisy.predict(observation.numpy(), deterministic=True)
+    expected = noisy.policy.scale_action(th.as_tensor(elites[:, 0, 0])).numpy()
+    np.testing.assert_array_equal(action, expected)
+    assert np.all(np.abs(elites) <= 1.0)
+
+
+def test_save_load_reproduces_actions(tmp_path):
+    model = PCPMPC(gym.make("Swimmer-v5"), **GT_TINY, seed=0)
+    observation = model.get_env().reset()
+    action, _ = model.predict(observation, deterministic=True)
+    model.save(tmp_path / "gt")
+    loaded = PCPMPC.load(tmp_path / "gt")
+    np.testing.assert_array_equal(loaded.predict(observation, deterministic=True)[0], action)
+
+
+def test_non_mujoco_env_gets_a_clear_error():
+    with pytest.raises(ValueError, match=r"predictor='mujoco' .* needs a Gymnasium MuJoCo env .* got Pendulum-v1"):
+        PCPMPC("Pendulum-v1", predictor="mujoco")
+    with pytest.raises(ValueError, match="wrapper_class=sb3_mbrl.common.simulator.PhysicsStateObservation"):
+        PCPMPC(make_vec_env("Swimmer-v5", n_envs=1), predictor="mujoco")
+
+
+def test_sweep_writes_cells_and_skips_finished_ones(tmp_path, monkeypatch):
+    argv = ["--env", "Swimmer-v5", "--horizons", "3", "5", "--episode-steps", "4", "--n-candidates", "8"]
+    argv += ["--n-elites", "2", "--threads", "1", "--out", str(tmp_path)]
+    real_run_cell = horizon_sweep.run_cell
+
+    def interrupted_at_second_cell(config, *args, **kwargs):
+        if config["horizon"] == 5:
+            raise KeyboardInterrupt
+        return real_run_cell(config, *args, **kwargs)
+
+    monkeypatch.setattr(horizon_sweep, "run_cell", interrupted_at_second_cell)
+    with pytest.raises(KeyboardInterrupt):
+        horizon_sweep.main(argv)
+    (finished,) = (tmp_path / "cells").glob("*.json")  # the interrupted run kept the cell it finished
+    assert json.loads(finished.read_text())["horizon"] == 3
+    ran = []
+    monkeypatch.setattr(
+        horizon_sweep, "run_cell", lambda config, *a, **k: ran.append(config) or real_run_cell(config, *a, **k)
+    )
+    cells = horizon_sweep.main(argv)
+    assert [config["horizon"] for config in ran] == [5]  # H=3 was skipped
+    assert sorted(cell["horizon"] for cell in cells) == [3, 5]
+    assert (tmp_path / "Swimmer-v5.csv").read_text().count("\n") == 3 and (tmp_path / "Swimmer-v5.png").exists()
