@@ -210,7 +210,6 @@ class MujocoSimulator:
         return np.where(alive.astype(bool), rewards, 0.0).sum(axis=1)
 
     def _simulate_rollout(self, states, actions):
-        batch, horizon = actions.shape[:2]
         # each action is held for frame_skip physics steps, as MujocoEnv.do_simulation
         control = np.repeat(actions.astype(np.float64), self.frame_skip, axis=1)
         substeps, _ = self._pool.rollout(
