@@ -147,3 +147,10 @@ def test_sweep_writes_cells_and_skips_finished_ones(tmp_path, monkeypatch):
     assert [config["horizon"] for config in ran] == [5]  # H=3 was skipped
     assert sorted(cell["horizon"] for cell in cells) == [3, 5]
     assert (tmp_path / "Swimmer-v5.csv").read_text().count("\n") == 3 and (tmp_path / "Swimmer-v5.png").exists()
+
+
+def test_x_progress_objective_is_the_root_x_displacement():
+    start, actions, env_states, _, _ = env_trajectory("Swimmer-v5")
+    model = PCPMPC(gym.make("Swimmer-v5"), **GT_TINY, objective="x_progress")  # x is qpos[0]: no x_index needed
+    progress = model.policy.simulator.returns(start[None], actions[None], "x_progress")
+    np.testing.assert_allclose(progress, [env_states[-1, 1] - start[1]], atol=1e-12)  # state: time, then qpos

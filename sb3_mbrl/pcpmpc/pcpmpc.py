@@ -525,7 +525,7 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space, o
         raise ValueError(f"env: PCPMPC needs a Box action space, got {action_space}")
     if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
         raise ValueError(f"env: PCPMPC needs a Box action space with finite bounds, got {action_space}")
-    if objective == "x_progress" and not 0 <= x_index < observation_space.shape[0]:
+    if objective == "x_progress" and x_index is not None and not 0 <= x_index < observation_space.shape[0]:
         raise ValueError(
             f"x_index must be in [0, {observation_space.shape[0]}) for this observation space, got {x_index}"
         )
