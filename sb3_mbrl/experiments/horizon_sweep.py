@@ -33,6 +33,7 @@ CSV_FIELDS = [
     "n_candidates",
     "n_elites",
     "cem_iterations",
+    "candidate_std",
     "objective",
     "planning_action_noise",
     "warm_start",
@@ -55,11 +56,13 @@ def mujoco_v5_envs() -> list[str]:
 
 
 def cell_name(config: dict[str, Any]) -> str:
-    """File name of a cell: every setting that changes its result."""
+    """File name of a cell: every setting that changes its result (the defaults of C and the warm start left out)."""
+    std = "" if config["candidate_std"] == 0.2 else f"_std{config['candidate_std']:g}"
+    cold = "" if config["warm_start"] else "_cold"
     return (
         f"{config['env']}_H{config['horizon']}_N{config['n_candidates']}_K{config['n_elites']}"
-        f"_I{config['cem_iterations']}_{config['objective']}_noise{config['planning_action_noise']:g}"
-        f"_T{config['episode_steps']}{'' if config['warm_start'] else '_cold'}_seed{config['seed']}.json"
+        f"_I{config['cem_iterations']}{std}_{config['objective']}_noise{config['planning_action_noise']:g}"
+        f"_T{config['episode_steps']}{cold}_seed{config['seed']}.json"
     )
 
 
@@ -76,6 +79,7 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
         n_candidates=config["n_candidates"],
         n_elites=config["n_elites"],
         cem_iterations=config["cem_iterations"],
+        candidate_std=config["candidate_std"],
         objective=config["objective"],
         planning_action_noise=config["planning_action_noise"],
         policy_kwargs={"simulator_threads": threads},
@@ -195,6 +199,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--n-candidates", type=int, default=50, help="N (paper 50)")
     parser.add_argument("--n-elites", type=int, default=5, help="K (paper 5)")
     parser.add_argument("--cem-iterations", type=int, default=3, help="CEM rounds (paper 3)")
+    parser.add_argument("--candidate-std", type=float, default=0.2, help="step std of C (paper 0.2)")
     parser.add_argument("--objective", choices=["reward", "x_progress"], default="reward")
     parser.add_argument("--planning-action-noise", type=float, default=0.0, help="std of the handicap, [-1, 1] units")
     parser.add_argument("--no-warm-start", action="store_true", help="plan from scratch at every step")
@@ -229,6 +234,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
             "n_candidates": args.n_candidates,
             "n_elites": args.n_elites,
             "cem_iterations": args.cem_iterations,
+            "candidate_std": args.candidate_std,
             "objective": args.objective,
             "planning_action_noise": args.planning_action_noise,
             "warm_start": not args.no_warm_start,
@@ -266,6 +272,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
 def _title(args: argparse.Namespace) -> str:
     return (
         f"ground-truth CEM-MPC: N={args.n_candidates}, K={args.n_elites}, {args.cem_iterations} rounds, "
+        f"C std {args.candidate_std:g}, "
         f"objective={args.objective}, action noise {args.planning_action_noise:g}, "
         f"{'' if not args.no_warm_start else 'no warm start, '}"
         f"{args.episode_steps}-step episodes, seeds {args.seeds}"
