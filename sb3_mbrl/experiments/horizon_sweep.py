@@ -7,7 +7,8 @@ Return of ground-truth MPC against the planning horizon (paper 3.2, Fig. 4; Appe
 
 Each (env, horizon, seed) cell is one episode of ``PCPMPC(env, predictor="mujoco")`` scored with the env's original
 reward. A finished cell is written to ``<out>/cells/`` as soon as it ends (atomically) and skipped on rerun, so an
-interrupted sweep loses only the cell in progress. After every cell the CSV and PNG are rewritten from all cells.
+interrupted sweep loses only the cell in progress; several processes may share one ``--out`` (each skips the cells
+the others finished). After every cell the CSV and PNG are rewritten from all cells.
 """
 
 import argparse
@@ -248,6 +249,9 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     names = {cell_name(config) for config in configs}
     with tqdm(total=len(todo), desc="cells", position=0, mininterval=5) as cell_bar:
         for config in todo:
+            if (cell_dir / cell_name(config)).exists():  # finished meanwhile by another process on the same --out
+                cell_bar.update(1)
+                continue
             cell_bar.set_postfix(env=config["env"], H=config["horizon"], seed=config["seed"])
             with tqdm(total=config["episode_steps"], desc="steps", position=1, leave=False, mininterval=5) as step_bar:
                 result = run_cell(config, args.threads, step_bar)
