@@ -14,6 +14,7 @@ the others finished). After every cell the CSV and PNG are rewritten from all ce
 import argparse
 import json
 import os
+import textwrap
 import time
 from pathlib import Path
 from typing import Any
@@ -160,7 +161,7 @@ def plot(cells: list[dict[str, Any]], path: Path, title: str) -> None:
     n_panels = len(summary) + (len(summary) > 1)
     n_cols = min(n_panels, 4)
     n_rows = -(-n_panels // n_cols)
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(4.2 * n_cols, 3.4 * n_rows), squeeze=False)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(max(4.2 * n_cols, 6.5), 3.4 * n_rows + 0.4), squeeze=False)
     axes = axes.ravel()
     for ax, (env, by_horizon) in zip(axes, summary.items()):
         horizons = np.array(list(by_horizon))
@@ -179,9 +180,10 @@ def plot(cells: list[dict[str, Any]], path: Path, title: str) -> None:
         all_horizons = sorted({h for by_h in summary.values() for h in by_h})
         ax.bar([str(h) for h in all_horizons], [best.count(h) for h in all_horizons])
         ax.set(title="best horizon (Fig. 9)", xlabel="planning horizon H", ylabel="envs")
+        ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     for ax in axes[n_panels:]:
         ax.set_visible(False)
-    fig.suptitle(title, fontsize=9)
+    fig.suptitle(textwrap.fill(title, 100 if n_cols > 1 else 80), fontsize=8)
     fig.tight_layout()
     temporary = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
     fig.savefig(temporary, dpi=110)
