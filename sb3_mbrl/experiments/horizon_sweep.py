@@ -127,8 +127,12 @@ def write_atomic(path: Path, text: str) -> None:
     os.replace(temporary, path)
 
 
+# options added after cells were first written: an older cell ran with the default
+CELL_DEFAULTS = {"candidate_std": 0.2, "warm_start": True}
+
+
 def load_cells(cell_dir: Path) -> list[dict[str, Any]]:
-    return [json.loads(path.read_text()) for path in sorted(cell_dir.glob("*.json"))]
+    return [{**CELL_DEFAULTS, **json.loads(path.read_text())} for path in sorted(cell_dir.glob("*.json"))]
 
 
 def write_csv(cells: list[dict[str, Any]], path: Path) -> None:
