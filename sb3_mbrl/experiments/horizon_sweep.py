@@ -154,8 +154,8 @@ def summarize(cells: list[dict[str, Any]]) -> dict[str, dict[int, tuple[float, f
 
 
 def plot(cells: list[dict[str, Any]], path: Path, title: str) -> None:
-    """Return against horizon per env (Fig. 4 / Fig. 8), the paper's values dashed; with several envs the histogram
-    of best horizons (Fig. 9) as the last panel."""
+    """Return against horizon per env (Fig. 4 / Fig. 8), the paper's values dashed (for 1000-step episodes); with
+    several envs the histogram of best horizons (Fig. 9, ties to the shorter horizon) as the last panel."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -173,7 +173,8 @@ def plot(cells: list[dict[str, Any]], path: Path, title: str) -> None:
         ax.plot(horizons, mean, "o-", label="sb3_mbrl, ground truth")
         ax.fill_between(horizons, low, high, alpha=0.25)
         paper = PAPER_HORIZON_RETURNS.get(env_family(env))
-        if paper:
+        full_episodes = all(cell["episode_steps"] == 1000 for cell in cells if cell["env"] == env)
+        if paper and full_episodes:  # the paper's returns are over 1000 steps
             ax.plot(list(paper), list(paper.values()), "s--", color="gray", label="paper Fig. 4")
         ax.set(title=env, xlabel="planning horizon H", ylabel="episode return")
         ax.grid(alpha=0.3)
