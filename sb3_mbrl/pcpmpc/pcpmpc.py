@@ -13,6 +13,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
@@ -505,17 +506,9 @@ def _make_env(env: GymEnv | str, predictor: str) -> GymEnv:
             )
         return env
     env = _patch_env(env)
-    if predictor == "mujoco" and not _is_wrapped(env, PhysicsStateObservation):
+    if predictor == "mujoco" and not is_wrapped(env, PhysicsStateObservation):
         env = PhysicsStateObservation(env)
     return env
-
-
-def _is_wrapped(env, wrapper_class: type) -> bool:
-    while hasattr(env, "env"):
-        if isinstance(env, wrapper_class):
-            return True
-        env = env.env
-    return False
 
 
 def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space, objective: str, x_index: int | None):
