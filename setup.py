@@ -9,8 +9,10 @@ setup(
     name="sb3_mbrl",
     version=__version__,
     description="Model-based RL for Stable-Baselines3: plan-conditional predictors with CEM model-predictive control",
-    packages=find_packages(exclude=["tests", "benchmarks"]),
-    package_data={"sb3_mbrl": ["version.txt", "py.typed"]},
+    packages=[*find_packages(exclude=["tests", "benchmarks", "hyperparams"]), "sb3_mbrl.hyperparams"],
+    # the rl-zoo3 style hyperparameter files, found as sb3_mbrl.hyperparams whether installed editable or not
+    package_dir={"sb3_mbrl.hyperparams": "hyperparams"},
+    package_data={"sb3_mbrl": ["version.txt", "py.typed"], "sb3_mbrl.hyperparams": ["*.yml"]},
     python_requires=">=3.10",
     install_requires=[
         "stable-baselines3>=2.3,<3",
@@ -24,6 +26,9 @@ setup(
         "rich",
         "matplotlib",
         "pandas",
+        "rl_zoo3>=2.3,<3",
+        # rl_zoo3's enjoy imports it without declaring it
+        "requests",
     ],
     extras_require={"tests": ["pytest>=7", "pytest-xdist"]},
 )

@@ -464,8 +464,11 @@ class PCPMPC(BaseAlgorithm):
         save_to_pkl(temporary, self.replay_buffer, self.verbose)
         os.replace(temporary, final)
 
-    def load_replay_buffer(self, path: str | pathlib.Path) -> None:
-        """Load a trajectory dataset saved by ``save_replay_buffer``."""
+    def load_replay_buffer(self, path: str | pathlib.Path, truncate_last_traj: bool = True) -> None:
+        """
+        Load a trajectory dataset saved by ``save_replay_buffer``. ``truncate_last_traj`` is accepted for SB3's and
+        the zoo's signature and has nothing to do: the dataset only ever holds whole (ended or truncated) episodes.
+        """
         buffer = load_from_pkl(path, self.verbose)
         if not isinstance(buffer, TrajectoryBuffer):
             raise TypeError(f"{path} does not hold a TrajectoryBuffer but a {type(buffer).__name__}")

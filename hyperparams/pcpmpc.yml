@@ -1,0 +1,24 @@
+# PCPMPC for the rl-zoo3 harness (python -m sb3_mbrl.train --algo pcpmpc --env ENV).
+# CPU-practical settings: the package defaults (R=50, H=100, 3x256 SELU net, N=50, K=5, 3 CEM rounds, M=4).
+# The paper's settings are in pcpmpc-paper.yml.
+
+default:
+  policy: 'MlpPolicy'
+  n_timesteps: !!float 5e4
+  n_envs: 4
+
+# the learning curve in the README: 62.9 at 200k env steps (seed 0)
+Swimmer-v5:
+  policy: 'MlpPolicy'
+  n_timesteps: !!float 2e5
+  n_envs: 4
+  plan_range: 50
+  horizon: 100
+
+# the learning curve in the README: ~390 at 100k env steps (seeds 0, 1)
+HalfCheetah-v5:
+  policy: 'MlpPolicy'
+  n_timesteps: !!float 1e5
+  n_envs: 4
+  plan_range: 5
+  horizon: 20

@@ -1,0 +1,80 @@
+"""PCPMPC as an rl-baselines3-zoo algorithm: registration, hyperparameter files and the optuna sampler."""
+
+import sys
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+from sb3_mbrl.pcpmpc import PCPMPC
+
+ALGO_NAME = "pcpmpc"
+
+
+def hyperparams_dir() -> Path:
+    """The project's ``hyperparams/`` (installed as the package ``sb3_mbrl.hyperparams``, editable or not)."""
+    return Path(str(files("sb3_mbrl.hyperparams")))
+
+
+def sample_pcpmpc_params(trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """Optuna search space of PCPMPC for the zoo's ``-optimize``: model range, horizon, CEM and fit settings."""
+    horizon = trial.suggest_categorical("horizon", [20, 50, 100])
+    # optuna's categorical choices must not depend on other parameters: R is capped at H instead
+    plan_range = min(trial.suggest_categorical("plan_range", [5, 10, 25, 50]), horizon)
+    return {
+        "horizon": horizon,
+        "plan_range": plan_range,
+        "n_candidates": trial.suggest_categorical("n_candidates", [25, 50, 100]),
+        "cem_iterations": trial.suggest_int("cem_iterations", 2, 5),
+        "candidate_std": trial.suggest_float("candidate_std", 0.1, 1.0, log=True),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "n_epochs": trial.suggest_categorical("n_epochs", [5, 10, 20]),
+    }
+
+
+def register() -> None:
+    """Add PCPMPC to the zoo's ``ALGOS`` and optuna samplers (before the zoo parses ``--algo``)."""
+    from rl_zoo3 import hyperparams_opt, utils
+
+    utils.ALGOS[ALGO_NAME] = PCPMPC
+    hyperparams_opt.HYPERPARAMS_SAMPLER[ALGO_NAME] = sample_pcpmpc_params
+
+
+def with_project_config(argv: list[str]) -> list[str]:
+    """``argv`` with ``--conf-file hyperparams/<algo>.yml`` of this project unless the user gave ``-conf``."""
+    if any(arg in ("-conf", "--conf-file") or arg.startswith("--conf-file=") for arg in argv):
+        return argv
+    algo = argv[argv.index("--algo") + 1] if "--algo" in argv[:-1] else "ppo"  # the zoo's default algo
+    config = hyperparams_dir() / f"{algo}.yml"
+    return [*argv, "--conf-file", str(config)] if config.exists() else argv
+
+
+def check_config(path: str | Path) -> None:
+    """A hyperparameter file's top-level keys must be env ids Gymnasium knows (or the zoo's ``default``/``atari``)."""
+    import difflib
+
+    import gymnasium as gym
+    import yaml
+
+    with open(path) as file:
+        entries = yaml.safe_load(file) or {}
+    for key in entries:
+        if key not in ("default", "atari") and key not in gym.registry:
+            close = difflib.get_close_matches(key, list(gym.registry), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ValueError(f"{path}: unknown env id {key!r}{hint}; keys are env ids, 'default' or 'atari'")
+
+
+def run(entry_point, project_config: bool = True) -> None:
+    """
+    Run a zoo command line (``rl_zoo3.train.train``, ``rl_zoo3.enjoy.enjoy``) with PCPMPC registered, and for
+    training with this project's hyperparameter file (``enjoy`` reads the one saved with the run).
+    """
+    register()
+    if project_config:
+        sys.argv = [sys.argv[0], *with_project_config(sys.argv[1:])]
+        config = sys.argv[sys.argv.index("--conf-file") + 1] if "--conf-file" in sys.argv[:-1] else None
+        if config is None and "-conf" in sys.argv[:-1]:
+            config = sys.argv[sys.argv.index("-conf") + 1]
+        if config is not None and config.endswith((".yml", ".yaml")):
+            check_config(config)
+    entry_point()

@@ -1,0 +1,142 @@
+"""The rl-zoo3 harness: sb3_mbrl.train / enjoy are the zoo's own commands with PCPMPC registered."""
+
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from sb3_mbrl.zoo import check_config, hyperparams_dir
+
+TINY_PCPMPC = {
+    "policy": "MlpPolicy",
+    "n_envs": 2,
+    "n_timesteps": 200,
+    "horizon": 10,
+    "plan_range": 5,
+    "n_candidates": 16,
+    "n_elites": 4,
+    "n_random_episodes": 1,
+    "episodes_per_iteration": 1,
+    "n_epochs": 1,
+    "policy_kwargs": "dict(net_arch=[32])",
+}
+SHORT_EPISODES = ["--env-kwargs", "max_episode_steps:50"]
+
+
+def zoo(module: str, *args: str, cwd) -> subprocess.CompletedProcess:
+    result = subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+    return result
+
+
+def write_config(tmp_path, entries: dict) -> str:
+    path = tmp_path / "conf.yml"
+    path.write_text(yaml.safe_dump(entries))
+    return str(path)
+
+
+def test_train_save_continue_and_enjoy_pcpmpc(tmp_path):
+    conf = write_config(tmp_path, {"Swimmer-v5": TINY_PCPMPC})
+    common = ["--algo", "pcpmpc", "--env", "Swimmer-v5", "-f", "logs", "-conf", conf, *SHORT_EPISODES]
+    first = zoo("sb3_mbrl.train", *common, "-n", "200", "--seed", "0", "--save-replay-buffer", cwd=tmp_path)
+    assert first.returncode == 0, first.stderr[-2000:]
+    run_dir = tmp_path / "logs" / "pcpmpc" / "Swimmer-v5_1"
+    assert (run_dir / "Swimmer-v5.zip").exists() and (run_dir / "replay_buffer.pkl").exists()
+    again = zoo(
+        "sb3_mbrl.train",
+        *common,
+        "-n",
+        "100",
+        "-i",
+        str(run_dir / "Swimmer-v5.zip"),
+        "--save-replay-buffer",
+        cwd=tmp_path,
+    )
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "Loading replay buffer" in again.stdout  # -i restored the trajectory dataset
+    enjoy = zoo(
+        "sb3_mbrl.enjoy",
+        "--algo",
+        "pcpmpc",
+        "--env",
+        "Swimmer-v5",
+        "-f",
+        "logs",
+        "-n",
+        "60",
+        "--no-render",
+        *SHORT_EPISODES,
+        cwd=tmp_path,
+    )
+    assert enjoy.returncode == 0, enjoy.stderr[-2000:]
+    assert "Swimmer-v5_2" in enjoy.stdout  # the latest run, the continued one
+
+
+def test_ppo_trains_through_the_same_entry_point_with_the_project_v5_entry(tmp_path):
+    result = zoo(
+        "sb3_mbrl.train",
+        "--algo",
+        "ppo",
+        "--env",
+        "Swimmer-v5",
+        "-n",
+        "256",
+        "-f",
+        "logs",
+        "-params",
+        "n_steps:64",
+        "batch_size:64",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert str(hyperparams_dir() / "ppo.yml") in result.stdout
+    saved_text = (tmp_path / "logs/ppo/Swimmer-v5_1/Swimmer-v5/config.yml").read_text()
+    saved = yaml.load(saved_text, Loader=yaml.UnsafeLoader)  # the zoo writes an OrderedDict
+    assert dict(saved)["gamma"] == 0.9999  # the re-keyed tuned v4 entry, not the zoo's untuned default
+
+
+def test_optimize_runs_one_tiny_trial(tmp_path):
+    conf = write_config(tmp_path, {"Swimmer-v5": TINY_PCPMPC})
+    result = zoo(
+        "sb3_mbrl.train",
+        "--algo",
+        "pcpmpc",
+        "--env",
+        "Swimmer-v5",
+        "-conf",
+        conf,
+        "-optimize",
+        "--n-trials",
+        "1",
+        "-n",
+        "150",
+        "--n-evaluations",
+        "1",
+        "--eval-episodes",
+        "1",
+        "-f",
+        "logs",
+        *SHORT_EPISODES,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "Trial 0 finished" in result.stderr and "Writing report" in result.stdout
+
+
+def test_config_with_unknown_env_key_gets_a_clear_error(tmp_path):
+    conf = write_config(tmp_path, {"Swimer-v5": TINY_PCPMPC})
+    with pytest.raises(ValueError, match=r"unknown env id 'Swimer-v5' \(did you mean 'Swimmer-v5'\?\)"):
+        check_config(conf)
+    result = zoo("sb3_mbrl.train", "--algo", "pcpmpc", "--env", "Swimmer-v5", "-conf", conf, cwd=tmp_path)
+    assert result.returncode != 0 and "unknown env id 'Swimer-v5'" in result.stderr
+
+
+def test_config_with_a_bad_hyperparameter_gets_a_clear_error(tmp_path):
+    conf = write_config(tmp_path, {"Swimmer-v5": {**TINY_PCPMPC, "horizon": 0}})
+    result = zoo("sb3_mbrl.train", "--algo", "pcpmpc", "--env", "Swimmer-v5", "-conf", conf, "-n", "100", cwd=tmp_path)
+    assert result.returncode != 0 and "horizon must be >= 1, got 0" in result.stderr
+
+
+def test_project_hyperparameter_files_name_only_known_envs():
+    for path in hyperparams_dir().glob("*.yml"):
+        check_config(path)
