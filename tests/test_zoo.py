@@ -140,3 +140,44 @@ def test_config_with_a_bad_hyperparameter_gets_a_clear_error(tmp_path):
 def test_project_hyperparameter_files_name_only_known_envs():
     for path in hyperparams_dir().glob("*.yml"):
         check_config(path)
+
+
+def test_ground_truth_mpc_trains_and_enjoys_through_the_zoo_with_the_state_wrapper(tmp_path):
+    entry = {"policy": "MlpPolicy", "n_timesteps": 40, "n_envs": 1, "predictor": "mujoco", "horizon": 5}
+    entry.update(n_candidates=8, n_elites=2, env_wrapper="sb3_mbrl.common.simulator.PhysicsStateObservation")
+    conf = write_config(tmp_path, {"Swimmer-v5": entry})
+    episodes = ["--env-kwargs", "max_episode_steps:20"]
+    train = zoo(
+        "sb3_mbrl.train",
+        "--algo",
+        "pcpmpc",
+        "--env",
+        "Swimmer-v5",
+        "-conf",
+        conf,
+        "-f",
+        "logs",
+        "--eval-freq",
+        "20",
+        "--eval-episodes",
+        "1",
+        *episodes,
+        cwd=tmp_path,
+    )
+    assert train.returncode == 0, train.stderr[-2000:]
+    enjoy = zoo(
+        "sb3_mbrl.enjoy",
+        "--algo",
+        "pcpmpc",
+        "--env",
+        "Swimmer-v5",
+        "-f",
+        "logs",
+        "-n",
+        "30",
+        "--no-render",
+        *episodes,
+        cwd=tmp_path,
+    )
+    assert enjoy.returncode == 0, enjoy.stderr[-2000:]
+    assert "Mean episode length: 20.00" in enjoy.stdout  # the saved env_wrapper gave the planner its state
