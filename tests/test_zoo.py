@@ -181,3 +181,23 @@ def test_ground_truth_mpc_trains_and_enjoys_through_the_zoo_with_the_state_wrapp
     )
     assert enjoy.returncode == 0, enjoy.stderr[-2000:]
     assert "Mean episode length: 20.00" in enjoy.stdout  # the saved env_wrapper gave the planner its state
+
+
+def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
+    from sb3_mbrl import compare
+
+    conf_dir = tmp_path / "conf"
+    conf_dir.mkdir()
+    (conf_dir / "pcpmpc.yml").write_text(yaml.safe_dump({"Swimmer-v5": TINY_PCPMPC}))
+    ppo = {"policy": "MlpPolicy", "n_timesteps": 200, "n_steps": 64, "batch_size": 64}
+    (conf_dir / "ppo.yml").write_text(yaml.safe_dump({"Swimmer-v5": ppo}))
+    argv = ["--env", "Swimmer-v5", "--n-timesteps", "128", "--seeds", "1", "--eval-freq", "64", "--eval-episodes", "1"]
+    argv += ["-f", str(tmp_path / "logs"), "--out", str(tmp_path / "out"), "--conf-dir", str(conf_dir)]
+    argv += ["--env-kwargs", "max_episode_steps:30"]
+    rows = compare.main(argv)
+    assert [row["algo"] for row in rows] == ["pcpmpc", "ppo"] and all(row["env_steps"] >= 128 for row in rows)
+    assert (tmp_path / "out" / "compare.png").exists()
+    assert "| pcpmpc | 1 |" in (tmp_path / "out" / "compare.md").read_text()
+    capsys.readouterr()
+    compare.main(argv)
+    assert capsys.readouterr().out.count("reusing") == 2

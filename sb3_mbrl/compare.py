@@ -1,0 +1,154 @@
+"""
+PCPMPC and PPO side by side: every (algo, seed) is trained by the same zoo harness (``sb3_mbrl.train``) with one
+evaluation protocol (the zoo's EvalCallback: deterministic, the same ``--eval-freq`` in env steps and number of
+episodes), then ``compare.png`` and ``compare.md`` are written from the zoo's own ``evaluations.npz``.
+
+    python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc ppo --n-timesteps 200000 --seeds 3
+
+A finished (algo, seed) run (its final model saved) is reused on rerun; an unfinished one is started again.
+"""
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sb3_mbrl.common.reference import reference_lines
+
+
+def run_dir(root: Path, algo: str, env_id: str, seed: int) -> Path:
+    """Where the zoo writes the run of (algo, seed): its own folder, so that run ids never collide."""
+    return root / f"{algo}_seed{seed}" / algo / f"{env_id}_1"
+
+
+def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
+    """Train (algo, seed) through the zoo unless a finished run is there; returns the run folder."""
+    folder = run_dir(args.log_folder, algo, args.env, seed)
+    if (folder / f"{args.env}.zip").exists() and (folder / "wall_clock.json").exists():
+        print(f"{algo} seed {seed}: reusing {folder}")
+        return folder
+    shutil.rmtree(args.log_folder / f"{algo}_seed{seed}", ignore_errors=True)  # an unfinished run starts again
+    command = [sys.executable, "-m", "sb3_mbrl.train", "--algo", algo, "--env", args.env, "--seed", str(seed)]
+    command += ["-n", str(args.n_timesteps), "-f", str(args.log_folder / f"{algo}_seed{seed}")]
+    command += ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes), "--n-eval-envs", "1"]
+    if algo == "pcpmpc":
+        command.append("--save-replay-buffer")
+    if args.conf_dir is not None and (args.conf_dir / f"{algo}.yml").exists():
+        command += ["-conf", str(args.conf_dir / f"{algo}.yml")]
+    if args.env_kwargs:
+        command += ["--env-kwargs", *args.env_kwargs]
+    print(f"{algo} seed {seed}: {' '.join(command[1:])}", flush=True)
+    start = time.perf_counter()
+    subprocess.run(command, check=True)
+    (folder / "wall_clock.json").write_text(json.dumps({"wall_s": time.perf_counter() - start}))
+    return folder
+
+
+def load_run(folder: Path) -> tuple[np.ndarray, np.ndarray, float]:
+    """Eval env steps ``(n_evals,)``, mean eval return per evaluation ``(n_evals,)`` and wall-clock seconds."""
+    evaluations = np.load(folder / "evaluations.npz")
+    wall_s = json.loads((folder / "wall_clock.json").read_text())["wall_s"]
+    return evaluations["timesteps"], evaluations["results"].mean(axis=1), wall_s
+
+
+def summarize(runs: dict[str, list[tuple[np.ndarray, np.ndarray, float]]]) -> list[dict]:
+    rows = []
+    for algo, seeds in runs.items():
+        final = [returns[-1] for _, returns, _ in seeds]
+        best = [returns.max() for _, returns, _ in seeds]
+        rows.append(
+            {
+                "algo": algo,
+                "seeds": len(seeds),
+                "env_steps": int(min(steps[-1] for steps, _, _ in seeds)),
+                "final": (float(np.mean(final)), float(np.std(final))),
+                "best": (float(np.mean(best)), float(np.std(best))),
+                "wall_min": float(np.mean([wall for _, _, wall in seeds])) / 60,
+            }
+        )
+    return rows
+
+
+def write_markdown(rows: list[dict], path: Path, args: argparse.Namespace) -> None:
+    lines = [
+        f"# {args.env}: {', '.join(args.algos)} side by side",
+        "",
+        f"Each algo trained by `python -m sb3_mbrl.train` for {args.n_timesteps} env steps, seeds 0..{args.seeds - 1};"
+        f" evaluation every {args.eval_freq} env steps, {args.eval_episodes} deterministic episodes (the zoo's"
+        " EvalCallback). Mean ± std over seeds.",
+        "",
+        "| algo | seeds | env steps | final eval return | best eval return | wall-clock per seed (min) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        final, best = row["final"], row["best"]
+        lines.append(
+            f"| {row['algo']} | {row['seeds']} | {row['env_steps']} | {final[0]:.1f} ± {final[1]:.1f} "
+            f"| {best[0]:.1f} ± {best[1]:.1f} | {row['wall_min']:.1f} |"
+        )
+    path.write_text("\n".join(lines) + "\n")
+
+
+def plot(runs: dict[str, list[tuple[np.ndarray, np.ndarray, float]]], path: Path, env_id: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for algo, seeds in runs.items():
+        n_evals = min(len(steps) for steps, _, _ in seeds)
+        steps = seeds[0][0][:n_evals]
+        returns = np.stack([returns[:n_evals] for _, returns, _ in seeds])
+        ax.plot(steps, returns.mean(axis=0), label=f"{algo} (mean of {len(seeds)} seeds)")
+        ax.fill_between(steps, returns.min(axis=0), returns.max(axis=0), alpha=0.2)
+    for index, (method, value) in enumerate(reference_lines(env_id).items()):
+        ax.axhline(value, linestyle=":", color=f"C{index + 2}", label=method, linewidth=1)
+    ax.set(xlabel="env steps", ylabel="eval return (deterministic)", title=f"{env_id}: same harness, same protocol")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    temporary = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
+    fig.savefig(temporary, dpi=110)
+    plt.close(fig)
+    os.replace(temporary, path)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", required=True)
+    parser.add_argument("--algos", nargs="+", default=["pcpmpc", "ppo"])
+    parser.add_argument("--n-timesteps", type=int, default=200_000)
+    parser.add_argument("--seeds", type=int, default=3, help="seeds 0 .. seeds - 1")
+    parser.add_argument("--eval-freq", type=int, default=10_000, help="in env steps, the same for every algo")
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("-f", "--log-folder", type=Path, default=Path("logs/compare"))
+    parser.add_argument("--out", type=Path, default=Path("docs/compare"), help="compare.png and compare.md go here")
+    parser.add_argument("--conf-dir", type=Path, default=None, help="<algo>.yml here replace the project's files")
+    parser.add_argument("--env-kwargs", nargs="*", default=[], help="passed to the zoo, e.g. max_episode_steps:200")
+    args = parser.parse_args(argv)
+    for name in ("n_timesteps", "seeds", "eval_freq", "eval_episodes"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    args = parse_args(argv)
+    runs = {algo: [load_run(train(args, algo, seed)) for seed in range(args.seeds)] for algo in args.algos}
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = summarize(runs)
+    write_markdown(rows, args.out / "compare.md", args)
+    plot(runs, args.out / "compare.png", args.env)
+    print((args.out / "compare.md").read_text())
+    return rows
+
+
+if __name__ == "__main__":
+    main()
