@@ -10,7 +10,6 @@ A finished (algo, seed) run (its final model saved) is reused on rerun; an unfin
 
 import argparse
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_mbrl.common.files import save_figure_atomic
 from sb3_mbrl.common.reference import reference_lines
 
 
@@ -114,10 +114,7 @@ def plot(runs: dict[str, list[tuple[np.ndarray, np.ndarray, float]]], path: Path
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
-    temporary = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(temporary, dpi=110)
-    plt.close(fig)
-    os.replace(temporary, path)
+    save_figure_atomic(fig, path)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

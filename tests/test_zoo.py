@@ -22,11 +22,21 @@ TINY_PCPMPC = {
     "policy_kwargs": "dict(net_arch=[32])",
 }
 SHORT_EPISODES = ["--env-kwargs", "max_episode_steps:50"]
+PCPMPC_SWIMMER = ["--algo", "pcpmpc", "--env", "Swimmer-v5"]
 
 
-def zoo(module: str, *args: str, cwd) -> subprocess.CompletedProcess:
+def zoo(module: str, *args: str, cwd, succeed: bool = True) -> subprocess.CompletedProcess:
+    """Run ``python -m module args`` in ``cwd``; with ``succeed``, assert that it exits 0."""
     result = subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+    if succeed:
+        assert result.returncode == 0, result.stderr[-2000:]
     return result
+
+
+def enjoy_latest(cwd, n_steps: int, *extra: str) -> subprocess.CompletedProcess:
+    """The zoo's enjoy on the latest pcpmpc Swimmer-v5 run under ``cwd/logs``."""
+    args = [*PCPMPC_SWIMMER, "-f", "logs", "-n", str(n_steps), "--no-render", *extra]
+    return zoo("sb3_mbrl.enjoy", *args, cwd=cwd)
 
 
 def write_config(tmp_path, entries: dict) -> str:
@@ -37,9 +47,8 @@ def write_config(tmp_path, entries: dict) -> str:
 
 def test_train_save_continue_and_enjoy_pcpmpc(tmp_path):
     conf = write_config(tmp_path, {"Swimmer-v5": TINY_PCPMPC})
-    common = ["--algo", "pcpmpc", "--env", "Swimmer-v5", "-f", "logs", "-conf", conf, *SHORT_EPISODES]
-    first = zoo("sb3_mbrl.train", *common, "-n", "200", "--seed", "0", "--save-replay-buffer", cwd=tmp_path)
-    assert first.returncode == 0, first.stderr[-2000:]
+    common = [*PCPMPC_SWIMMER, "-f", "logs", "-conf", conf, *SHORT_EPISODES]
+    zoo("sb3_mbrl.train", *common, "-n", "200", "--seed", "0", "--save-replay-buffer", cwd=tmp_path)
     run_dir = tmp_path / "logs" / "pcpmpc" / "Swimmer-v5_1"
     assert (run_dir / "Swimmer-v5.zip").exists() and (run_dir / "replay_buffer.pkl").exists()
     again = zoo(
@@ -52,23 +61,8 @@ def test_train_save_continue_and_enjoy_pcpmpc(tmp_path):
         "--save-replay-buffer",
         cwd=tmp_path,
     )
-    assert again.returncode == 0, again.stderr[-2000:]
     assert "Loading replay buffer" in again.stdout  # -i restored the trajectory dataset
-    enjoy = zoo(
-        "sb3_mbrl.enjoy",
-        "--algo",
-        "pcpmpc",
-        "--env",
-        "Swimmer-v5",
-        "-f",
-        "logs",
-        "-n",
-        "60",
-        "--no-render",
-        *SHORT_EPISODES,
-        cwd=tmp_path,
-    )
-    assert enjoy.returncode == 0, enjoy.stderr[-2000:]
+    enjoy = enjoy_latest(tmp_path, 60, *SHORT_EPISODES)
     assert "Swimmer-v5_2" in enjoy.stdout  # the latest run, the continued one
 
 
@@ -88,7 +82,6 @@ def test_ppo_trains_through_the_same_entry_point_with_the_project_v5_entry(tmp_p
         "batch_size:64",
         cwd=tmp_path,
     )
-    assert result.returncode == 0, result.stderr[-2000:]
     assert str(hyperparams_dir() / "ppo.yml") in result.stdout
     saved_text = (tmp_path / "logs/ppo/Swimmer-v5_1/Swimmer-v5/config.yml").read_text()
     saved = yaml.load(saved_text, Loader=yaml.UnsafeLoader)  # the zoo writes an OrderedDict
@@ -99,10 +92,7 @@ def test_optimize_runs_one_tiny_trial(tmp_path):
     conf = write_config(tmp_path, {"Swimmer-v5": TINY_PCPMPC})
     result = zoo(
         "sb3_mbrl.train",
-        "--algo",
-        "pcpmpc",
-        "--env",
-        "Swimmer-v5",
+        *PCPMPC_SWIMMER,
         "-conf",
         conf,
         "-optimize",
@@ -119,7 +109,6 @@ def test_optimize_runs_one_tiny_trial(tmp_path):
         *SHORT_EPISODES,
         cwd=tmp_path,
     )
-    assert result.returncode == 0, result.stderr[-2000:]
     assert "Trial 0 finished" in result.stderr and "Writing report" in result.stdout
 
 
@@ -127,13 +116,22 @@ def test_config_with_unknown_env_key_gets_a_clear_error(tmp_path):
     conf = write_config(tmp_path, {"Swimer-v5": TINY_PCPMPC})
     with pytest.raises(ValueError, match=r"unknown env id 'Swimer-v5' \(did you mean 'Swimmer-v5'\?\)"):
         check_config(conf)
-    result = zoo("sb3_mbrl.train", "--algo", "pcpmpc", "--env", "Swimmer-v5", "-conf", conf, cwd=tmp_path)
+    result = zoo("sb3_mbrl.train", *PCPMPC_SWIMMER, "-conf", conf, cwd=tmp_path, succeed=False)
     assert result.returncode != 0 and "unknown env id 'Swimer-v5'" in result.stderr
 
 
 def test_config_with_a_bad_hyperparameter_gets_a_clear_error(tmp_path):
     conf = write_config(tmp_path, {"Swimmer-v5": {**TINY_PCPMPC, "horizon": 0}})
-    result = zoo("sb3_mbrl.train", "--algo", "pcpmpc", "--env", "Swimmer-v5", "-conf", conf, "-n", "100", cwd=tmp_path)
+    result = zoo(
+        "sb3_mbrl.train",
+        *PCPMPC_SWIMMER,
+        "-conf",
+        conf,
+        "-n",
+        "100",
+        cwd=tmp_path,
+        succeed=False,
+    )
     assert result.returncode != 0 and "horizon must be >= 1, got 0" in result.stderr
 
 
@@ -147,12 +145,9 @@ def test_ground_truth_mpc_trains_and_enjoys_through_the_zoo_with_the_state_wrapp
     entry.update(n_candidates=8, n_elites=2, env_wrapper="sb3_mbrl.common.simulator.PhysicsStateObservation")
     conf = write_config(tmp_path, {"Swimmer-v5": entry})
     episodes = ["--env-kwargs", "max_episode_steps:20"]
-    train = zoo(
+    zoo(
         "sb3_mbrl.train",
-        "--algo",
-        "pcpmpc",
-        "--env",
-        "Swimmer-v5",
+        *PCPMPC_SWIMMER,
         "-conf",
         conf,
         "-f",
@@ -164,22 +159,7 @@ def test_ground_truth_mpc_trains_and_enjoys_through_the_zoo_with_the_state_wrapp
         *episodes,
         cwd=tmp_path,
     )
-    assert train.returncode == 0, train.stderr[-2000:]
-    enjoy = zoo(
-        "sb3_mbrl.enjoy",
-        "--algo",
-        "pcpmpc",
-        "--env",
-        "Swimmer-v5",
-        "-f",
-        "logs",
-        "-n",
-        "30",
-        "--no-render",
-        *episodes,
-        cwd=tmp_path,
-    )
-    assert enjoy.returncode == 0, enjoy.stderr[-2000:]
+    enjoy = enjoy_latest(tmp_path, 30, *episodes)
     assert "Mean episode length: 20.00" in enjoy.stdout  # the saved env_wrapper gave the planner its state
 
 

@@ -13,7 +13,6 @@ the others finished). After every cell the CSV and PNG are rewritten from all ce
 
 import argparse
 import json
-import os
 import textwrap
 import time
 from pathlib import Path
@@ -24,6 +23,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sb3_mbrl import PCPMPC
+from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.reference import PAPER_HORIZON_RETURNS, env_family
 from sb3_mbrl.common.simulator import PhysicsStateObservation
 
@@ -121,12 +121,6 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
     }
 
 
-def write_atomic(path: Path, text: str) -> None:
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    temporary.write_text(text)
-    os.replace(temporary, path)
-
-
 # options added after cells were first written: an older cell ran with the default
 CELL_DEFAULTS = {"candidate_std": 0.2, "warm_start": True}
 
@@ -190,10 +184,7 @@ def plot(cells: list[dict[str, Any]], path: Path, title: str) -> None:
         ax.set_visible(False)
     fig.suptitle(textwrap.fill(title, 100 if n_cols > 1 else 80), fontsize=8)
     fig.tight_layout()
-    temporary = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(temporary, dpi=110)
-    plt.close(fig)
-    os.replace(temporary, path)
+    save_figure_atomic(fig, path)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

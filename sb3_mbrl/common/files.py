@@ -1,0 +1,21 @@
+"""Writing result files so that an interrupted run leaves the last good one intact (temporary file + rename)."""
+
+import os
+from pathlib import Path
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically."""
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    temporary.write_text(text)
+    os.replace(temporary, path)
+
+
+def save_figure_atomic(fig, path: Path, dpi: int = 110) -> None:
+    """``fig.savefig(path)`` atomically, then close the figure."""
+    import matplotlib.pyplot as plt
+
+    temporary = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    fig.savefig(temporary, dpi=dpi)
+    plt.close(fig)
+    os.replace(temporary, path)
