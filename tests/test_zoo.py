@@ -181,3 +181,17 @@ def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
     capsys.readouterr()
     compare.main(argv)
     assert capsys.readouterr().out.count("reusing") == 2
+
+
+def test_tensorboard_gets_losses_horizon_error_planning_time_and_return(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    entry = {**TINY_PCPMPC, "n_timesteps": 400, "n_random_episodes": 2, "episodes_per_iteration": 2}
+    conf = write_config(tmp_path, {"Swimmer-v5": {**entry, "validation_fraction": 0.5}})
+    zoo("sb3_mbrl.train", *PCPMPC_SWIMMER, "-conf", conf, "-f", "logs", "-tb", "tb", *SHORT_EPISODES, cwd=tmp_path)
+    (events,) = (tmp_path / "tb").glob("Swimmer-v5/PCPMPC_1/events.out.tfevents.*")
+    accumulator = EventAccumulator(str(events))
+    accumulator.Reload()
+    tags = set(accumulator.Tags()["scalars"])
+    wanted = {"train/loss", "train/val_loss", "train/val_horizon_state_error", "rollout/planning_ms_per_step"}
+    assert wanted | {"rollout/ep_rew_mean"} <= tags
