@@ -12,6 +12,7 @@ import argparse
 import csv
 from pathlib import Path
 
+from sb3_mbrl.common.files import save_figure_atomic
 from sb3_mbrl.experiments import horizon_sweep
 
 # label -> horizon sweep options; all at the paper's N=50, K=5, 3 rounds, C std 0.2 unless they say otherwise
@@ -70,8 +71,7 @@ def plot(rows: list[dict], path: Path, episode_steps: int) -> None:
     ax_pitch.legend(fontsize=8)
     ax_return.invert_yaxis()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure_atomic(fig, path)
 
 
 if __name__ == "__main__":

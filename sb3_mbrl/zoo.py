@@ -39,11 +39,25 @@ def register() -> None:
     hyperparams_opt.HYPERPARAMS_SAMPLER[ALGO_NAME] = sample_pcpmpc_params
 
 
+CONFIG_FLAGS = ("-conf", "--conf-file")
+
+
+def option_value(argv: list[str], *flags: str) -> str | None:
+    """The value given to the first of ``flags`` in ``argv`` (``--flag value`` or ``--flag=value``), or None."""
+    for index, arg in enumerate(argv):
+        if arg in flags and index + 1 < len(argv):
+            return argv[index + 1]
+        name, equals, value = arg.partition("=")
+        if equals and name in flags:
+            return value
+    return None
+
+
 def with_project_config(argv: list[str]) -> list[str]:
     """``argv`` with ``--conf-file hyperparams/<algo>.yml`` of this project unless the user gave ``-conf``."""
-    if any(arg in ("-conf", "--conf-file") or arg.startswith("--conf-file=") for arg in argv):
+    if option_value(argv, *CONFIG_FLAGS) is not None:
         return argv
-    algo = argv[argv.index("--algo") + 1] if "--algo" in argv[:-1] else "ppo"  # the zoo's default algo
+    algo = option_value(argv, "--algo") or "ppo"  # the zoo's default algo
     config = hyperparams_dir() / f"{algo}.yml"
     return [*argv, "--conf-file", str(config)] if config.exists() else argv
 
@@ -72,9 +86,7 @@ def run(entry_point, project_config: bool = True) -> None:
     register()
     if project_config:
         sys.argv = [sys.argv[0], *with_project_config(sys.argv[1:])]
-        config = sys.argv[sys.argv.index("--conf-file") + 1] if "--conf-file" in sys.argv[:-1] else None
-        if config is None and "-conf" in sys.argv[:-1]:
-            config = sys.argv[sys.argv.index("-conf") + 1]
+        config = option_value(sys.argv[1:], *CONFIG_FLAGS)
         if config is not None and config.endswith((".yml", ".yaml")):
             check_config(config)
     entry_point()

@@ -259,15 +259,19 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                 f"{config['env']} H={config['horizon']} seed={config['seed']}: return {result['return']:.1f} "
                 f"in {result['steps']} steps, {result['planning_ms_per_step']:.0f} ms/step"
             )
-            cells = [cell for cell in load_cells(cell_dir) if cell_name(cell) in names]
-            write_csv(cells, args.out / f"{stem}.csv")
-            plot(cells, args.out / f"{stem}.png", _title(args))
-    cells = [cell for cell in load_cells(cell_dir) if cell_name(cell) in names]
-    write_csv(cells, args.out / f"{stem}.csv")
-    plot(cells, args.out / f"{stem}.png", _title(args))
+            write_results(args, names, stem)
+    cells = write_results(args, names, stem)
     for env, by_horizon in summarize(cells).items():
         row = ", ".join(f"H={h}: {mean:.1f}" for h, (mean, _, _) in by_horizon.items())
         print(f"{env}: {row}")
+    return cells
+
+
+def write_results(args: argparse.Namespace, names: set[str], stem: str) -> list[dict[str, Any]]:
+    """Rewrite ``<stem>.csv`` and ``<stem>.png`` from the finished cells of this sweep; return those cells."""
+    cells = [cell for cell in load_cells(args.out / "cells") if cell_name(cell) in names]
+    write_csv(cells, args.out / f"{stem}.csv")
+    plot(cells, args.out / f"{stem}.png", _title(args))
     return cells
 
 
