@@ -36,7 +36,8 @@ def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
     shutil.rmtree(args.log_folder / f"{algo}_seed{seed}", ignore_errors=True)  # an unfinished run starts again
     command = [sys.executable, "-m", "sb3_mbrl.train", "--algo", algo, "--env", args.env, "--seed", str(seed)]
     command += ["-n", str(args.n_timesteps), "-f", str(args.log_folder / f"{algo}_seed{seed}")]
-    command += ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes), "--n-eval-envs", "1"]
+    command += ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes)]
+    command += ["--n-eval-envs", str(args.n_eval_envs)]
     if algo == "pcpmpc":
         command.append("--save-replay-buffer")
     if args.conf_dir is not None and (args.conf_dir / f"{algo}.yml").exists():
@@ -79,9 +80,10 @@ def write_markdown(rows: list[dict], path: Path, args: argparse.Namespace) -> No
     lines = [
         f"# {args.env}: {', '.join(args.algos)} side by side",
         "",
-        f"Each algo trained by `python -m sb3_mbrl.train` for {args.n_timesteps} env steps, seeds 0..{args.seeds - 1};"
-        f" evaluation every {args.eval_freq} env steps, {args.eval_episodes} deterministic episodes (the zoo's"
-        " EvalCallback). Mean ± std over seeds.",
+        f"Each algo trained by `python -m sb3_mbrl.train` for {args.n_timesteps} env steps, seeds"
+        f" {args.first_seed}..{args.first_seed + args.seeds - 1}; evaluation every {args.eval_freq} env steps,"
+        f" {args.eval_episodes} deterministic episodes on {args.n_eval_envs} eval env(s) (the zoo's EvalCallback)."
+        " Mean ± std over seeds.",
         "",
         "| algo | seeds | env steps | final eval return | best eval return | wall-clock per seed (min) |",
         "|---|---|---|---|---|---|",
@@ -122,23 +124,28 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--env", required=True)
     parser.add_argument("--algos", nargs="+", default=["pcpmpc", "ppo"])
     parser.add_argument("--n-timesteps", type=int, default=200_000)
-    parser.add_argument("--seeds", type=int, default=3, help="seeds 0 .. seeds - 1")
+    parser.add_argument("--seeds", type=int, default=3, help="how many seeds: first-seed .. first-seed + seeds - 1")
+    parser.add_argument("--first-seed", type=int, default=0, help="e.g. --seeds 1 --first-seed 1 trains seed 1 only")
     parser.add_argument("--eval-freq", type=int, default=10_000, help="in env steps, the same for every algo")
     parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--n-eval-envs", type=int, default=1, help="the eval episodes are spread over these envs")
     parser.add_argument("-f", "--log-folder", type=Path, default=Path("logs/compare"))
     parser.add_argument("--out", type=Path, default=Path("docs/compare"), help="compare.png and compare.md go here")
     parser.add_argument("--conf-dir", type=Path, default=None, help="<algo>.yml here replace the project's files")
     parser.add_argument("--env-kwargs", nargs="*", default=[], help="passed to the zoo, e.g. max_episode_steps:200")
     args = parser.parse_args(argv)
-    for name in ("n_timesteps", "seeds", "eval_freq", "eval_episodes"):
+    for name in ("n_timesteps", "seeds", "eval_freq", "eval_episodes", "n_eval_envs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.first_seed < 0:
+        parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
     return args
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
     args = parse_args(argv)
-    runs = {algo: [load_run(train(args, algo, seed)) for seed in range(args.seeds)] for algo in args.algos}
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    runs = {algo: [load_run(train(args, algo, seed)) for seed in seeds] for algo in args.algos}
     args.out.mkdir(parents=True, exist_ok=True)
     rows = summarize(runs)
     write_markdown(rows, args.out / "compare.md", args)
