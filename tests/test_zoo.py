@@ -67,6 +67,23 @@ def test_train_save_continue_and_enjoy_pcpmpc(tmp_path):
     assert "Swimmer-v5_2" in enjoy.stdout  # the latest run, the continued one
 
 
+def test_params_override_the_yaml_and_save_freq_writes_loadable_checkpoints(tmp_path):
+    from sb3_mbrl import PCPMPC
+
+    conf = write_config(tmp_path, {"Swimmer-v5": TINY_PCPMPC})
+    args = [*PCPMPC_SWIMMER, "-f", "logs", "-conf", conf, "-n", "200", "--save-freq", "50", "-P", *SHORT_EPISODES]
+    result = zoo("sb3_mbrl.train", *args, "-params", "horizon:15", "n_candidates:12", cwd=tmp_path)
+    assert "200/200" in result.stdout  # -P: SB3's progress bar, counted in env steps
+    run_dir = tmp_path / "logs" / "pcpmpc" / "Swimmer-v5_1"
+    saved = dict(yaml.load((run_dir / "Swimmer-v5" / "config.yml").read_text(), Loader=yaml.UnsafeLoader))
+    assert saved["horizon"] == 15 and saved["n_candidates"] == 12 and saved["plan_range"] == 5
+    # the zoo divides --save-freq by n_envs: a checkpoint every 50 env steps of the 2 envs
+    checkpoints = sorted(run_dir.glob("rl_model_*_steps.zip"), key=lambda path: int(path.stem.split("_")[2]))
+    assert [int(path.stem.split("_")[2]) for path in checkpoints] == [50, 100, 150, 200]
+    model = PCPMPC.load(checkpoints[-1], device="cpu")
+    assert model.horizon == 15 and model.n_candidates == 12 and model.num_timesteps == 200
+
+
 def test_ppo_trains_through_the_same_entry_point_with_the_project_v5_entry(tmp_path):
     result = zoo(
         "sb3_mbrl.train",
