@@ -1,7 +1,7 @@
 """
 PCPMPC and PPO side by side: every (algo, seed) is trained by the same zoo harness (``sb3_mbrl.train``) with one
 evaluation protocol (the zoo's EvalCallback: deterministic, the same ``--eval-freq`` in env steps and number of
-episodes), then ``compare.png`` and ``compare.md`` are written from the zoo's own ``evaluations.npz``.
+episodes), then ``compare.png`` and ``compare.md`` are written from the zoo's own ``evaluations.npz`` and ``monitor.csv``.
 
     python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc ppo --n-timesteps 200000 --seeds 3
 
@@ -14,9 +14,12 @@ import shutil
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from stable_baselines3.common.monitor import load_results
+from stable_baselines3.common.results_plotter import X_WALLTIME, ts2xy, window_func
 
 from sb3_mbrl.common.files import save_figure_atomic
 from sb3_mbrl.common.reference import reference_lines
@@ -51,26 +54,44 @@ def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
     return folder
 
 
-def load_run(folder: Path) -> tuple[np.ndarray, np.ndarray, float]:
-    """Eval env steps ``(n_evals,)``, mean eval return per evaluation ``(n_evals,)`` and wall-clock seconds."""
+@dataclass
+class Run:
+    """One finished (algo, seed) run, read back from the zoo's logs."""
+
+    eval_steps: np.ndarray  # (n_evals,) env steps at each evaluation
+    eval_returns: np.ndarray  # (n_evals,) mean deterministic eval return
+    wall_s: float
+    train_minutes: np.ndarray  # (n_episodes,) wall-clock at the end of each training episode (monitor.csv)
+    train_returns: np.ndarray  # (n_episodes,)
+
+
+def load_run(folder: Path) -> Run:
+    """The zoo's ``evaluations.npz`` and ``*.monitor.csv`` (read with SB3's readers, as ``rl_zoo3.plots`` does)."""
     evaluations = np.load(folder / "evaluations.npz")
-    wall_s = json.loads((folder / "wall_clock.json").read_text())["wall_s"]
-    return evaluations["timesteps"], evaluations["results"].mean(axis=1), wall_s
+    monitor = load_results(str(folder))
+    hours, _ = ts2xy(monitor, X_WALLTIME)
+    return Run(
+        eval_steps=evaluations["timesteps"],
+        eval_returns=evaluations["results"].mean(axis=1),
+        wall_s=json.loads((folder / "wall_clock.json").read_text())["wall_s"],
+        train_minutes=np.asarray(hours) * 60,
+        train_returns=monitor["r"].to_numpy(),
+    )
 
 
-def summarize(runs: dict[str, list[tuple[np.ndarray, np.ndarray, float]]]) -> list[dict]:
+def summarize(runs: dict[str, list[Run]]) -> list[dict]:
     rows = []
     for algo, seeds in runs.items():
-        final = [returns[-1] for _, returns, _ in seeds]
-        best = [returns.max() for _, returns, _ in seeds]
+        final = [run.eval_returns[-1] for run in seeds]
+        best = [run.eval_returns.max() for run in seeds]
         rows.append(
             {
                 "algo": algo,
                 "seeds": len(seeds),
-                "env_steps": int(min(steps[-1] for steps, _, _ in seeds)),
+                "env_steps": int(min(run.eval_steps[-1] for run in seeds)),
                 "final": (float(np.mean(final)), float(np.std(final))),
                 "best": (float(np.mean(best)), float(np.std(best))),
-                "wall_min": float(np.mean([wall for _, _, wall in seeds])) / 60,
+                "wall_min": float(np.mean([run.wall_s for run in seeds])) / 60,
             }
         )
     return rows
@@ -80,10 +101,12 @@ def write_markdown(rows: list[dict], path: Path, args: argparse.Namespace) -> No
     lines = [
         f"# {args.env}: {', '.join(args.algos)} side by side",
         "",
-        f"Each algo trained by `python -m sb3_mbrl.train` for {args.n_timesteps} env steps, seeds"
-        f" {args.first_seed}..{args.first_seed + args.seeds - 1}; evaluation every {args.eval_freq} env steps,"
-        f" {args.eval_episodes} deterministic episodes on {args.n_eval_envs} eval env(s) (the zoo's EvalCallback)."
-        " Mean ± std over seeds.",
+        (
+            f"Each algo trained by `python -m sb3_mbrl.train` for {args.n_timesteps} env steps, seeds"
+            f" {args.first_seed}..{args.first_seed + args.seeds - 1}; evaluation every {args.eval_freq} env steps,"
+            f" {args.eval_episodes} deterministic episodes on {args.n_eval_envs} eval env(s) (the zoo's EvalCallback)."
+            " Mean ± std over seeds."
+        ),
         "",
         "| algo | seeds | env steps | final eval return | best eval return | wall-clock per seed (min) |",
         "|---|---|---|---|---|---|",
@@ -97,24 +120,40 @@ def write_markdown(rows: list[dict], path: Path, args: argparse.Namespace) -> No
     path.write_text("\n".join(lines) + "\n")
 
 
-def plot(runs: dict[str, list[tuple[np.ndarray, np.ndarray, float]]], path: Path, env_id: str) -> None:
+def plot(runs: dict[str, list[Run]], path: Path, env_id: str, episode_window: int = 10) -> None:
+    """Left: eval return against env steps (mean, min-max band over seeds, published numbers as lines).
+    Right: training episode return (rolling mean over ``episode_window`` episodes) against wall-clock, per seed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    for algo, seeds in runs.items():
-        n_evals = min(len(steps) for steps, _, _ in seeds)
-        steps = seeds[0][0][:n_evals]
-        returns = np.stack([returns[:n_evals] for _, returns, _ in seeds])
-        ax.plot(steps, returns.mean(axis=0), label=f"{algo} (mean of {len(seeds)} seeds)")
-        ax.fill_between(steps, returns.min(axis=0), returns.max(axis=0), alpha=0.2)
+    fig, (by_steps, by_time) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for index, (algo, seeds) in enumerate(runs.items()):
+        n_evals = min(len(run.eval_steps) for run in seeds)
+        steps = seeds[0].eval_steps[:n_evals]
+        returns = np.stack([run.eval_returns[:n_evals] for run in seeds])
+        by_steps.plot(steps, returns.mean(axis=0), color=f"C{index}", label=f"{algo} (mean of {len(seeds)} seeds)")
+        by_steps.fill_between(steps, returns.min(axis=0), returns.max(axis=0), color=f"C{index}", alpha=0.2)
+        for seed_index, run in enumerate(seeds):
+            if len(run.train_returns) >= episode_window:
+                minutes, smoothed = window_func(run.train_minutes, run.train_returns, episode_window, np.mean)
+                label = algo if seed_index == 0 else None
+                by_time.plot(minutes, smoothed, "o-", color=f"C{index}", markersize=2, linewidth=0.6, label=label)
     for index, (method, value) in enumerate(reference_lines(env_id).items()):
-        ax.axhline(value, linestyle=":", color=f"C{index + 2}", label=method, linewidth=1)
-    ax.set(xlabel="env steps", ylabel="eval return (deterministic)", title=f"{env_id}: same harness, same protocol")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+        by_steps.axhline(value, linestyle=":", color=f"C{index + len(runs)}", label=method, linewidth=1)
+    by_steps.set(
+        xlabel="env steps", ylabel="eval return (deterministic)", title=f"{env_id}: same harness, same protocol"
+    )
+    by_time.set(
+        xlabel="wall-clock (min, log scale)",
+        xscale="log",
+        ylabel=f"training episode return (mean of {episode_window})",
+        title="training episodes (monitor.csv), one line per seed",
+    )
+    for ax in (by_steps, by_time):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     save_figure_atomic(fig, path)
 

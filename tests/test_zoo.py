@@ -28,7 +28,9 @@ PCPMPC_SWIMMER = ["--algo", "pcpmpc", "--env", "Swimmer-v5"]
 
 def zoo(module: str, *args: str, cwd, succeed: bool = True) -> subprocess.CompletedProcess:
     """Run ``python -m module args`` in ``cwd``; with ``succeed``, assert that it exits 0."""
-    result = subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+    result = subprocess.run(
+        [sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True, timeout=600, check=False
+    )
     if succeed:
         assert result.returncode == 0, result.stderr[-2000:]
     return result
