@@ -136,8 +136,9 @@ def plot(runs: dict[str, list[Run]], path: Path, env_id: str, episode_window: in
         by_steps.plot(steps, returns.mean(axis=0), color=f"C{index}", label=f"{algo} (mean of {len(seeds)} seeds)")
         by_steps.fill_between(steps, returns.min(axis=0), returns.max(axis=0), color=f"C{index}", alpha=0.2)
         for seed_index, run in enumerate(seeds):
-            if len(run.train_returns) >= episode_window:
-                minutes, smoothed = window_func(run.train_minutes, run.train_returns, episode_window, np.mean)
+            window = min(episode_window, len(run.train_returns))  # a short run still gets its line
+            if window > 0:
+                minutes, smoothed = window_func(run.train_minutes, run.train_returns, window, np.mean)
                 label = algo if seed_index == 0 else None
                 by_time.plot(minutes, smoothed, "o-", color=f"C{index}", markersize=2, linewidth=0.6, label=label)
     for index, (method, value) in enumerate(reference_lines(env_id).items()):
