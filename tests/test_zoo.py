@@ -69,6 +69,32 @@ def test_train_save_continue_and_enjoy_pcpmpc(tmp_path):
     assert "Swimmer-v5_2" in enjoy.stdout  # the latest run, the continued one
 
 
+def test_train_save_continue_and_enjoy_ppo_with_normalization(tmp_path):
+    entry = {"policy": "MlpPolicy", "n_timesteps": 128, "n_steps": 64, "batch_size": 64, "normalize": True}
+    conf = write_config(tmp_path, {"Swimmer-v5": entry})
+    common = ["--algo", "ppo", "--env", "Swimmer-v5", "-f", "logs", "-conf", conf, *SHORT_EPISODES]
+    zoo("sb3_mbrl.train", *common, "--seed", "0", cwd=tmp_path)
+    run_dir = tmp_path / "logs" / "ppo" / "Swimmer-v5_1"
+    assert (run_dir / "Swimmer-v5.zip").exists() and (run_dir / "Swimmer-v5" / "vecnormalize.pkl").exists()
+    again = zoo("sb3_mbrl.train", *common, "-n", "64", "-i", str(run_dir / "Swimmer-v5.zip"), cwd=tmp_path)
+    assert "Loading saved VecNormalize stats" in again.stdout  # -i continued with the running statistics
+    enjoy = zoo(
+        "sb3_mbrl.enjoy",
+        "--algo",
+        "ppo",
+        "--env",
+        "Swimmer-v5",
+        "-f",
+        "logs",
+        "-n",
+        "60",
+        "--no-render",
+        *SHORT_EPISODES,
+        cwd=tmp_path,
+    )
+    assert "Swimmer-v5_2" in enjoy.stdout and "Episode Length 50" in enjoy.stdout  # the continued run played
+
+
 def test_params_override_the_yaml_and_save_freq_writes_loadable_checkpoints(tmp_path):
     from sb3_mbrl import PCPMPC
 
