@@ -1,7 +1,8 @@
 """
 PCPMPC and PPO side by side: every (algo, seed) is trained by the same zoo harness (``sb3_mbrl.train``) with one
 evaluation protocol (the zoo's EvalCallback: deterministic, the same ``--eval-freq`` in env steps and number of
-episodes), then ``compare.png`` and ``compare.md`` are written from the zoo's own ``evaluations.npz`` and ``monitor.csv``.
+episodes), then ``compare.png`` and ``compare.md`` are written from the zoo's own ``evaluations.npz`` and
+``monitor.csv``.
 
     python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc ppo --n-timesteps 200000 --seeds 3
 
@@ -168,12 +169,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--first-seed", type=int, default=0, help="e.g. --seeds 1 --first-seed 1 trains seed 1 only")
     parser.add_argument("--eval-freq", type=int, default=10_000, help="in env steps, the same for every algo")
     parser.add_argument("--eval-episodes", type=int, default=5)
-    parser.add_argument("--n-eval-envs", type=int, default=1, help="the eval episodes are spread over these envs")
+    parser.add_argument(
+        "--n-eval-envs",
+        type=int,
+        default=None,
+        help="the eval episodes are spread over these envs (default: one per episode; PCPMPC plans them in one batch)",
+    )
     parser.add_argument("-f", "--log-folder", type=Path, default=Path("logs/compare"))
     parser.add_argument("--out", type=Path, default=Path("docs/compare"), help="compare.png and compare.md go here")
     parser.add_argument("--conf-dir", type=Path, default=None, help="<algo>.yml here replace the project's files")
     parser.add_argument("--env-kwargs", nargs="*", default=[], help="passed to the zoo, e.g. max_episode_steps:200")
     args = parser.parse_args(argv)
+    if args.n_eval_envs is None:
+        args.n_eval_envs = args.eval_episodes
     for name in ("n_timesteps", "seeds", "eval_freq", "eval_episodes", "n_eval_envs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
