@@ -7,7 +7,7 @@ default:
   n_timesteps: !!float 5e4
   n_envs: 4
 
-# the learning curve in the README: 62.9 at 200k env steps (seed 0)
+# the learning curve in the README: 62.9 at 200k env steps (seed 0); sb3_mbrl.compare: 51.5 +- 11.2 (seeds 0, 1)
 Swimmer-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 2e5
@@ -15,7 +15,7 @@ Swimmer-v5:
   plan_range: 50
   horizon: 100
 
-# the learning curve in the README: ~390 at 100k env steps (seeds 0, 1)
+# the learning curve in the README: ~390 at 100k env steps (seeds 0, 1); sb3_mbrl.compare: 380.2 +- 8.3
 HalfCheetah-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 1e5

@@ -22,7 +22,7 @@ import numpy as np
 from stable_baselines3.common.monitor import load_results
 from stable_baselines3.common.results_plotter import X_WALLTIME, ts2xy, window_func
 
-from sb3_mbrl.common.files import save_figure_atomic
+from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.reference import reference_lines
 
 
@@ -51,7 +51,7 @@ def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
     print(f"{algo} seed {seed}: {' '.join(command[1:])}", flush=True)
     start = time.perf_counter()
     subprocess.run(command, check=True)
-    (folder / "wall_clock.json").write_text(json.dumps({"wall_s": time.perf_counter() - start}))
+    write_atomic(folder / "wall_clock.json", json.dumps({"wall_s": time.perf_counter() - start}))  # marks it finished
     return folder
 
 
@@ -118,7 +118,7 @@ def write_markdown(rows: list[dict], path: Path, args: argparse.Namespace) -> No
             f"| {row['algo']} | {row['seeds']} | {row['env_steps']} | {final[0]:.1f} ± {final[1]:.1f} "
             f"| {best[0]:.1f} ± {best[1]:.1f} | {row['wall_min']:.1f} |"
         )
-    path.write_text("\n".join(lines) + "\n")
+    write_atomic(path, "\n".join(lines) + "\n")
 
 
 def plot(runs: dict[str, list[Run]], path: Path, env_id: str, episode_window: int = 10) -> None:

@@ -106,9 +106,9 @@ def test_params_override_the_yaml_and_save_freq_writes_loadable_checkpoints(tmp_
     saved = dict(yaml.load((run_dir / "Swimmer-v5" / "config.yml").read_text(), Loader=yaml.UnsafeLoader))
     assert saved["horizon"] == 15 and saved["n_candidates"] == 12 and saved["plan_range"] == 5
     # the zoo divides --save-freq by n_envs: a checkpoint every 50 env steps of the 2 envs
-    checkpoints = sorted(run_dir.glob("rl_model_*_steps.zip"), key=lambda path: int(path.stem.split("_")[2]))
-    assert [int(path.stem.split("_")[2]) for path in checkpoints] == [50, 100, 150, 200]
-    model = PCPMPC.load(checkpoints[-1], device="cpu")
+    checkpoints = {int(path.stem.split("_")[2]): path for path in run_dir.glob("rl_model_*_steps.zip")}
+    assert sorted(checkpoints) == [50, 100, 150, 200]
+    model = PCPMPC.load(checkpoints[200], device="cpu")
     assert model.horizon == 15 and model.n_candidates == 12 and model.num_timesteps == 200
 
 
