@@ -15,7 +15,7 @@ Swimmer-v5:
   plan_range: 50
   horizon: 100
 
-# the learning curve in the README: ~390 at 100k env steps (seeds 0, 1); sb3_mbrl.compare: 380.2 +- 8.3
+# the learning curve in the README: ~390 at 100k env steps (seeds 0, 1); sb3_mbrl.compare: 400.4 +- 29.4 (seeds 0-2)
 HalfCheetah-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 1e5
