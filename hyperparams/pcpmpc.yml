@@ -7,7 +7,7 @@ default:
   n_timesteps: !!float 5e4
   n_envs: 4
 
-# the learning curve in the README: 62.9 at 200k env steps (seed 0); sb3_mbrl.compare: 51.5 +- 11.2 (seeds 0, 1)
+# the learning curve in the README: 62.9 at 200k env steps (seed 0); sb3_mbrl.compare: 53.8 +- 9.7 (seeds 0-2)
 Swimmer-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 2e5
