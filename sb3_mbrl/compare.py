@@ -26,9 +26,14 @@ from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.reference import reference_lines
 
 
+def seed_folder(root: Path, algo: str, seed: int) -> Path:
+    """The ``-f`` log folder of (algo, seed)."""
+    return root / f"{algo}_seed{seed}"
+
+
 def run_dir(root: Path, algo: str, env_id: str, seed: int) -> Path:
     """Where the zoo writes the run of (algo, seed): its own folder, so that run ids never collide."""
-    return root / f"{algo}_seed{seed}" / algo / f"{env_id}_1"
+    return seed_folder(root, algo, seed) / algo / f"{env_id}_1"
 
 
 def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
@@ -37,9 +42,10 @@ def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
     if (folder / f"{args.env}.zip").exists() and (folder / "wall_clock.json").exists():
         print(f"{algo} seed {seed}: reusing {folder}")
         return folder
-    shutil.rmtree(args.log_folder / f"{algo}_seed{seed}", ignore_errors=True)  # an unfinished run starts again
+    log_folder = seed_folder(args.log_folder, algo, seed)
+    shutil.rmtree(log_folder, ignore_errors=True)  # an unfinished run starts again
     command = [sys.executable, "-m", "sb3_mbrl.train", "--algo", algo, "--env", args.env, "--seed", str(seed)]
-    command += ["-n", str(args.n_timesteps), "-f", str(args.log_folder / f"{algo}_seed{seed}")]
+    command += ["-n", str(args.n_timesteps), "-f", str(log_folder)]
     command += ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes)]
     command += ["--n-eval-envs", str(args.n_eval_envs)]
     if algo == "pcpmpc":
