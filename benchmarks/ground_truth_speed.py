@@ -38,7 +38,7 @@ def plain_loop_score(env_id: str, model: PCPMPC):
     """Score plans as the paper's MJC: set_state(qpos, qvel) on a copy of the env, then env.step each action."""
     env = gym.make(env_id).unwrapped
     nq, nv = env.model.nq, env.model.nv
-    simulator = model.policy.simulator
+    simulator = model.policy.predictor.simulator
 
     def score(observations: th.Tensor, plans: th.Tensor, generator=None) -> th.Tensor:
         physics = observations[:, -simulator.state_size :].cpu().numpy()
@@ -62,7 +62,7 @@ def main() -> None:
     parser.add_argument("--out", default="docs/ground_truth_speed.csv")
     args = parser.parse_args()
     kwargs = dict(predictor="mujoco", n_candidates=50, n_elites=5, cem_iterations=3, seed=0)
-    kwargs["policy_kwargs"] = {"simulator_threads": args.threads}
+    kwargs["policy_kwargs"] = {"predictor_kwargs": {"n_threads": args.threads}}
     rows = []
 
     model = PCPMPC("Swimmer-v5", horizon=100, **kwargs)
@@ -74,7 +74,7 @@ def main() -> None:
     plain = ms_per_action(model, observation, max(1, args.n_actions // 2))
     print(
         f"Swimmer-v5 H=100 N=50 3 rounds: rollout {fast:.0f} ms/action, plain set_state+step loop {plain:.0f} "
-        f"ms/action, speed-up {plain / fast:.1f}x ({model.policy.simulator.n_threads} threads)"
+        f"ms/action, speed-up {plain / fast:.1f}x ({model.policy.predictor.simulator.n_threads} threads)"
     )
     rows.append(dict(env="Swimmer-v5", horizon=100, path="rollout", ms_per_action=fast))
     rows.append(dict(env="Swimmer-v5", horizon=100, path="plain set_state+step loop", ms_per_action=plain))
@@ -82,10 +82,10 @@ def main() -> None:
     for env_id in mujoco_v5_envs():
         model = PCPMPC(env_id, horizon=args.table_horizon, **kwargs)
         observation = model.get_env().reset()
-        own_path = "rollout" if model.policy.simulator.fast else "env.step replay"
+        own_path = "rollout" if model.policy.predictor.simulator.fast else "env.step replay"
         timings = {own_path: ms_per_action(model, observation, args.n_actions)}
-        if model.policy.simulator.fast:
-            model.policy.simulator = MujocoSimulator(env_id, replay=True)
+        if model.policy.predictor.simulator.fast:
+            model.policy.predictor.simulator = MujocoSimulator(env_id, replay=True)
             timings["env.step replay"] = ms_per_action(model, observation, args.n_actions)
         print(
             f"{env_id:28s} H={args.table_horizon}: " + ", ".join(f"{p} {t:.0f} ms/action" for p, t in timings.items())

@@ -71,8 +71,8 @@ def main() -> None:
                             observation_space,
                             action_space,
                             lambda _: 1e-3,
-                            plan_range=plan_range,
-                            horizon=args.horizon,
+                            predictor_kwargs=dict(plan_range=plan_range, horizon=args.horizon),
+                            planner_kwargs=dict(horizon=args.horizon),
                             net_arch=net_arch,
                             activation_fn=nn.SELU,
                         )
@@ -83,11 +83,11 @@ def main() -> None:
                     _, elites = policy.plan(observations)
                     repeats = 20 if plan_range > 1 else 3
                     plan_s = best_time(lambda: policy.plan(observations, elites), repeats)
-                    plans = policy.planner.sample_candidates(n_envs, policy.n_candidates, args.device)
+                    plans = policy.planner.sampler.sample(n_envs, policy.planner.n_candidates, args.horizon, args.device)
                     score_s = best_time(lambda: policy.score(observations, plans), repeats)
                     n_calls = -(-args.horizon // plan_range)
-                    flops = n_calls * forward_flops(policy, n_envs * policy.n_candidates)
-                    plan_steps = n_envs * policy.n_candidates * args.horizon * policy.cem_iterations
+                    flops = n_calls * forward_flops(policy, n_envs * policy.planner.n_candidates)
+                    plan_steps = n_envs * policy.planner.n_candidates * args.horizon * policy.planner.n_iterations
                     row = {
                         "net": net_name,
                         "n_envs": n_envs,

@@ -15,7 +15,7 @@ from tests.conftest import TINY, short_swimmer
 def test_constructor_forms(swimmer):
     assert PCPMPC("Swimmer-v5").n_envs == 1
     model = PCPMPC("MlpPolicy", swimmer, **TINY)
-    assert model.policy.plan_range == 5 and model.policy.horizon == 10
+    assert model.predictor.plan_range == 5 and model.planner.horizon == 10
     vec_model = PCPMPC(make_vec_env(short_swimmer, n_envs=3), **TINY)
     assert vec_model.n_envs == 3
 
@@ -57,10 +57,11 @@ def test_actions_are_mapped_onto_the_action_space():
 
 
 def test_short_learn_lowers_validation_loss_and_logs(tmp_path):
-    model = PCPMPC(short_swimmer(), seed=0, **{**TINY, "n_epochs": 30})
+    # 10 random episodes (one held out), then fits: 5 were too few for a held-out loss that always fell (seed 0)
+    model = PCPMPC(short_swimmer(), seed=0, **{**TINY, "n_epochs": 30, "n_random_episodes": 10})
     model.set_logger(configure(str(tmp_path), ["csv", "tensorboard"]))
-    model.learn(total_timesteps=700)
-    assert model.replay_buffer.n_episodes_added >= 6
+    model.learn(total_timesteps=1200)
+    assert model.replay_buffer.n_episodes_added >= 11
     fitted = model.validation_errors()["val_loss"]
     for layer in model.policy.predictor.net:
         if isinstance(layer, th.nn.Linear):

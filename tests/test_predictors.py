@@ -5,7 +5,7 @@ from sb3_mbrl.common.predictors import PlanConditionalPredictor
 
 def make_predictor(plan_range=5, predict_delta=True):
     th.manual_seed(0)
-    predictor = PlanConditionalPredictor(3, 2, plan_range, [16, 16], predict_delta=predict_delta)
+    predictor = PlanConditionalPredictor(3, 2, plan_range, net_arch=[16, 16], predict_delta=predict_delta)
     predictor.obs_normalizer.mean.uniform_(-1, 1)
     predictor.target_normalizer.std.uniform_(0.5, 2.0)
     return predictor
@@ -34,10 +34,10 @@ def test_rollout_applies_f_r_ceil_h_over_r_times():
         predictor = make_predictor(predict_delta=predict_delta)
         states, plans = th.randn(6, 3), th.rand(6, 13, 2) * 2 - 1
         final, total = predictor.rollout(states, plans)
-        s1, r1 = predictor(states, plans[:, :5])
-        s2, r2 = predictor(s1, plans[:, 5:10])
-        s3, r3 = predictor(s2, plans[:, 10:])
-        assert th.allclose(final, s3) and th.allclose(total, r1 + r2 + r3)
+        s1, r1, _ = predictor(states, plans[:, :5])
+        s2, r2, _ = predictor(s1, plans[:, 5:10])
+        s3, r3, _ = predictor(s2, plans[:, 10:])
+        assert th.allclose(final[:, 0], s3) and th.allclose(total[:, 0], r1 + r2 + r3)
 
 
 def test_acp_is_range_one():
@@ -45,5 +45,5 @@ def test_acp_is_range_one():
     states, plans = th.randn(2, 3), th.rand(2, 4, 2)
     expected = states
     for t in range(4):
-        expected, _ = predictor(expected, plans[:, t : t + 1])
-    assert th.allclose(predictor.rollout(states, plans)[0], expected)
+        expected, _, _ = predictor(expected, plans[:, t : t + 1])
+    assert th.allclose(predictor.rollout(states, plans).final_states[:, 0], expected)

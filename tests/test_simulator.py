@@ -15,7 +15,9 @@ from sb3_mbrl.common.evaluation import UniformRandomPolicy
 from sb3_mbrl.common.simulator import MujocoSimulator, PhysicsStateObservation
 from sb3_mbrl.experiments import horizon_sweep
 
-GT_TINY = dict(predictor="mujoco", horizon=8, n_candidates=16, n_elites=4, policy_kwargs=dict(simulator_threads=2))
+GT_TINY = dict(
+    predictor="mujoco", horizon=8, n_candidates=16, n_elites=4, policy_kwargs=dict(predictor_kwargs=dict(n_threads=2))
+)
 
 
 def env_trajectory(env_id: str, n_warmup: int = 15, n_steps: int = 40, seed: int = 0):
@@ -61,7 +63,7 @@ def test_hopper_termination_is_found_and_counted():
     _, _, terminations = simulator.simulate(start[None], actions[None])
     assert np.flatnonzero(terminations[0])[0] == len(env_rewards) - 1
     # the objective sums the rewards up to and including the terminating step, nothing after it
-    np.testing.assert_allclose(simulator.returns(start[None], actions[None]), [env_rewards.sum()], atol=1e-9)
+    np.testing.assert_allclose(simulator.rollout(start[None], actions[None])[1], [env_rewards.sum()], atol=1e-9)
 
 
 def test_fast_path_equals_env_replay_on_a_batch():
@@ -98,7 +100,7 @@ def test_planning_action_noise_acts_inside_the_planner_only():
     noisy = PCPMPC(env, **GT_TINY, planning_action_noise=0.3, seed=0)
     clean = PCPMPC(gym.make("HalfCheetah-v5"), **GT_TINY, seed=0)
     observation = th.as_tensor(noisy.get_env().reset(), dtype=th.float64)
-    plans = noisy.policy.planner.sample_candidates(1, 16, generator=th.Generator().manual_seed(0))
+    plans = noisy.policy.planner.sampler.sample(1, 16, 8, generator=th.Generator().manual_seed(0))
     noise_seed = th.Generator().manual_seed(1)
     assert not th.equal(noisy.policy.score(observation, plans, noise_seed), clean.policy.score(observation, plans))
     # the action sent to the env is the first action of the best (noise-free) plan the planner kept
@@ -152,5 +154,6 @@ def test_sweep_writes_cells_and_skips_finished_ones(tmp_path, monkeypatch):
 def test_x_progress_objective_is_the_root_x_displacement():
     start, actions, env_states, _, _ = env_trajectory("Swimmer-v5")
     model = PCPMPC(gym.make("Swimmer-v5"), **GT_TINY, objective="x_progress")  # x is qpos[0]: no x_index needed
-    progress = model.policy.simulator.returns(start[None], actions[None], "x_progress")
-    np.testing.assert_allclose(progress, [env_states[-1, 1] - start[1]], atol=1e-12)  # state: time, then qpos
+    plans = th.as_tensor(actions[None], dtype=th.float32)  # Swimmer's actions are in [-1, 1] already
+    score = model.policy.score(th.as_tensor(start[None]), plans[None])  # the physics state is the observation's end
+    np.testing.assert_allclose(score.numpy(), [[env_states[-1, 1] - start[1]]], atol=1e-6)  # state: time, then qpos

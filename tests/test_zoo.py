@@ -178,7 +178,7 @@ def test_config_with_a_bad_hyperparameter_gets_a_clear_error(tmp_path):
         cwd=tmp_path,
         succeed=False,
     )
-    assert result.returncode != 0 and "horizon must be >= 1, got 0" in result.stderr
+    assert result.returncode != 0 and "horizon must be an int >= 1, got 0" in result.stderr
 
 
 def test_project_hyperparameter_files_name_only_known_envs():

@@ -14,6 +14,7 @@ class WindowSamples(NamedTuple):
     :param n_steps: R' of each window, ``(batch,)``
     :param next_states: s_{t+R'}, ``(batch, obs_dim)``
     :param reward_sums: r_t + ... + r_{t+R'-1}, ``(batch,)``
+    :param terminations: 1.0 where the episode terminated at s_{t+R'}, else 0.0, ``(batch,)``
     """
 
     states: np.ndarray
@@ -21,23 +22,31 @@ class WindowSamples(NamedTuple):
     n_steps: np.ndarray
     next_states: np.ndarray
     reward_sums: np.ndarray
+    terminations: np.ndarray
 
 
 class _FlatSplit(NamedTuple):
     # Episode e occupies slots [starts[e], starts[e] + lengths[e]] of ``states`` (lengths[e] + 1 states, the last one
     # is the terminal or truncation observation); actions[i] / rewards[i] belong to the transition leaving states[i],
-    # and are zero on an episode's last slot. reward_cumsum[j] = sum of rewards[:j].
+    # and are zero on an episode's last slot. reward_cumsum[j] = sum of rewards[:j]. terminated[e]: whether episode e
+    # ended by termination (not by truncation), so that its last state is terminal.
     states: np.ndarray
     actions: np.ndarray
     reward_cumsum: np.ndarray
     starts: np.ndarray
     lengths: np.ndarray
+    terminated: np.ndarray
 
 
 class TrajectoryBuffer:
     """
     Episodes of the on-policy data aggregation loop, stored once and sampled as windows that never cross an
     episode end. Memory grows with the number of transitions, not with the window length R.
+
+    An episode that ended by termination (a Hopper that fell) gives windows that end at its terminal state too:
+    a window of length R' starting fewer than R' steps before the end is cut there (shorter, marked terminated), so
+    that episodes shorter than R are training data and the model can learn where plans terminate. A truncated
+    episode (time limit, end of ``learn``) says nothing about what follows, and gives only whole windows.
 
     Whole episodes are assigned to the training or the held-out validation split as they arrive (one in every
     ``1 / validation_fraction`` episodes, the first after about half that many: the 5th with 0.1), so that the
@@ -61,6 +70,7 @@ class TrajectoryBuffer:
         # each episode: (states (T + 1, obs_dim), actions (T, act_dim), rewards (T,)), float32
         self.episodes: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.is_validation: list[bool] = []
+        self.terminated: list[bool] = []
         self.n_episodes_added = 0
         self._flat_cache: dict[bool, _FlatSplit] = {}
 
@@ -71,13 +81,21 @@ class TrajectoryBuffer:
     def n_transitions(self) -> int:
         return sum(len(actions) for _, actions, _ in self.episodes)
 
-    def add_episode(self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> None:
+    @property
+    def has_terminations(self) -> bool:
+        """Whether D holds an episode that ended by termination."""
+        return any(self.terminated)
+
+    def add_episode(
+        self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray, terminated: bool = False
+    ) -> None:
         """
         Add one episode.
 
         :param states: s_0..s_T, ``(T + 1, obs_dim)``
         :param actions: a_0..a_{T-1} in the planner's [-1, 1] space, ``(T, act_dim)``
         :param rewards: r_0..r_{T-1}, ``(T,)``
+        :param terminated: the episode ended by termination at s_T (False: truncated, or still running)
         """
         states = np.asarray(states, dtype=np.float32).reshape(-1, self.obs_dim)
         actions = np.asarray(actions, dtype=np.float32).reshape(-1, self.act_dim)
@@ -94,15 +112,19 @@ class TrajectoryBuffer:
         k = self.n_episodes_added
         self.is_validation.append(bool(np.floor((k + 1) * fraction + 0.5) > np.floor(k * fraction + 0.5)))
         self.episodes.append((states, actions, rewards))
+        self.terminated.append(bool(terminated))
         self.n_episodes_added += 1
         while self.n_transitions > self.buffer_size and len(self.episodes) > 1:
             self.episodes.pop(0)
             self.is_validation.pop(0)
+            self.terminated.pop(0)
         self._flat_cache.clear()
 
     def _flat(self, validation: bool) -> _FlatSplit:
         if validation not in self._flat_cache:
-            chosen = [ep for ep, held_out in zip(self.episodes, self.is_validation) if held_out == validation]
+            chosen_index = [i for i, held_out in enumerate(self.is_validation) if held_out == validation]
+            chosen = [self.episodes[i] for i in chosen_index]
+            terminated = np.array([self.terminated[i] for i in chosen_index], dtype=bool)
             lengths = np.array([len(actions) for _, actions, _ in chosen], dtype=np.int64)
             starts = np.concatenate([[0], np.cumsum(lengths + 1)[:-1]]).astype(np.int64)
             states = np.concatenate([s for s, _, _ in chosen]) if chosen else np.zeros((0, self.obs_dim), np.float32)
@@ -112,13 +134,17 @@ class TrajectoryBuffer:
             )
             rewards = np.concatenate([np.append(r, 0.0) for _, _, r in chosen]) if chosen else np.zeros(0)
             reward_cumsum = np.concatenate([[0.0], np.cumsum(rewards, dtype=np.float64)])
-            self._flat_cache[validation] = _FlatSplit(states, actions, reward_cumsum, starts, lengths)
+            self._flat_cache[validation] = _FlatSplit(states, actions, reward_cumsum, starts, lengths, terminated)
         return self._flat_cache[validation]
 
-    def n_windows(self, n_steps: int, validation: bool = False) -> int:
-        """Number of distinct windows of ``n_steps`` actions in a split."""
-        lengths = self._flat(validation).lengths
-        return int(np.maximum(lengths - n_steps + 1, 0).sum())
+    def _window_counts(self, flat: _FlatSplit, n_steps: int, include_terminal: bool) -> np.ndarray:
+        """Windows of ``n_steps`` per episode: every start of a terminated episode, whole windows elsewhere."""
+        whole = np.maximum(flat.lengths - n_steps + 1, 0)
+        return np.where(flat.terminated, flat.lengths, whole) if include_terminal else whole
+
+    def n_windows(self, n_steps: int, validation: bool = False, include_terminal: bool = True) -> int:
+        """Number of distinct windows of ``n_steps`` actions in a split (terminal windows cut short included)."""
+        return int(self._window_counts(self._flat(validation), n_steps, include_terminal).sum())
 
     def states(self, validation: bool = False) -> np.ndarray:
         """All stored states of a split, ``(n_states, obs_dim)``."""
@@ -131,10 +157,12 @@ class TrajectoryBuffer:
         window_lengths: Sequence[int],
         rng: np.random.Generator,
         validation: bool = False,
+        include_terminal: bool = True,
     ) -> WindowSamples:
         """
         Sample windows uniformly among all windows of the split, each with a length R' drawn uniformly from
-        ``window_lengths`` (every R' <= ``plan_range``).
+        ``window_lengths`` (every R' <= ``plan_range``); with ``include_terminal``, windows of terminated episodes
+        that would run past the terminal state end there (their R' is shorter).
 
         :return: the batch, actions zero-padded to ``(batch_size, plan_range, act_dim)``
         """
@@ -144,9 +172,10 @@ class TrajectoryBuffer:
             raise ValueError(f"window_lengths must lie in [1, plan_range={plan_range}], got {window_lengths}")
         n_steps = rng.choice(window_lengths, size=batch_size)
         starts = np.empty(batch_size, dtype=np.int64)
+        episodes = np.empty(batch_size, dtype=np.int64)
         for length in np.unique(n_steps):
             chosen = n_steps == length
-            counts = np.maximum(flat.lengths - length + 1, 0)
+            counts = self._window_counts(flat, length, include_terminal)
             total = int(counts.sum())
             if total == 0:
                 split = "validation" if validation else "training"
@@ -155,6 +184,10 @@ class TrajectoryBuffer:
             draw = rng.integers(total, size=int(chosen.sum()))
             episode = np.searchsorted(cumulative, draw, side="right")
             starts[chosen] = flat.starts[episode] + draw - (cumulative[episode] - counts[episode])
+            episodes[chosen] = episode
+        # a terminal window stops at its episode's last state
+        episode_ends = flat.starts[episodes] + flat.lengths[episodes]
+        n_steps = np.minimum(n_steps, episode_ends - starts)
         steps = np.arange(plan_range)
         action_index = np.minimum(starts[:, None] + steps[None, :], len(flat.actions) - 1)
         actions = flat.actions[action_index] * (steps[None, :] < n_steps[:, None])[..., None]
@@ -165,9 +198,15 @@ class TrajectoryBuffer:
             n_steps=n_steps,
             next_states=flat.states[ends],
             reward_sums=(flat.reward_cumsum[ends] - flat.reward_cumsum[starts]).astype(np.float32),
+            terminations=(flat.terminated[episodes] & (ends == episode_ends)).astype(np.float32),
         )
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state["_flat_cache"] = {}
         return state
+
+    def __setstate__(self, state: dict) -> None:
+        # datasets saved before episodes were marked terminated: none was
+        state.setdefault("terminated", [False] * len(state["episodes"]))
+        self.__dict__.update(state)

@@ -1,10 +1,101 @@
-"""Learned dynamics models: the plan-conditional predictor f_R (the ACP is f_1)."""
+"""Dynamics models behind one interface: the learned plan-conditional predictor f_R (the ACP is f_1) and, in
+``sb3_mbrl.common.simulator``, the MuJoCo simulator (a predictor that does not learn).
+
+Every predictor rolls plans out, ``rollout(states, plans) -> Rollout``, with a particle axis for models that draw
+several samples per plan. A learned predictor also owns its normalisers, the batches it trains on (drawn from the
+trajectory dataset D), its loss on such a batch and its validation errors; the algorithm only runs the optimiser.
+"""
 
 import math
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar, NamedTuple
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
+
+from sb3_mbrl.common.buffers import TrajectoryBuffer
+from sb3_mbrl.common.checks import check_int
+
+# a batch of training data as the predictor's sample_batch returns it, the input of its loss
+Batch = tuple[th.Tensor, ...]
+
+
+def scale_action(action: th.Tensor, low: th.Tensor, high: th.Tensor) -> th.Tensor:
+    """Planner space [-1, 1] -> action space [low, high]."""
+    return low + 0.5 * (action + 1.0) * (high - low)
+
+
+class Rollout(NamedTuple):
+    """
+    What F_H(s_t, a_t..a_{t+H-1}) predicts for a batch of plans, for the objective.
+
+    :param final_states: s~_{t+H}, ``(batch, n_particles, state_dim)``
+    :param returns: predicted sum of rewards over the plan, counted until a (predicted) termination,
+        ``(batch, n_particles)``; None when the predictor does not predict rewards
+    """
+
+    final_states: th.Tensor
+    returns: th.Tensor | None
+
+
+class Predictor(nn.Module, ABC):
+    """
+    What every model provides to the planner: ``rollout`` from ``planning_states`` (the part of an observation the
+    model rolls out from). Learned ones (``learns``) also provide what the fit of Algorithm 1 needs.
+    """
+
+    # whether there is anything to fit
+    learns: ClassVar[bool] = True
+    # index of the x coordinate in the states the model rolls out, where the model knows it (None: the user's x_index)
+    own_x_index: ClassVar[int | None] = None
+    # dtype of the observations the model plans from
+    observation_dtype: ClassVar[th.dtype] = th.float32
+
+    @classmethod
+    def prepare_env(cls, env: Any) -> Any:
+        """The env as this model needs it (the simulator: its physics state in the observation)."""
+        return env
+
+    @classmethod
+    def kwargs_from_env(cls, env: Any) -> dict[str, Any]:
+        """Constructor arguments read off the training env, saved with the model (the simulator: how to rebuild it)."""
+        return {}
+
+    def planning_states(self, observations: th.Tensor) -> th.Tensor:
+        """``(n_envs, obs_dim)`` -> the states rollouts start from, ``(n_envs, state_dim)``."""
+        return observations
+
+    @abstractmethod
+    def rollout(self, states: th.Tensor, plans: th.Tensor) -> Rollout:
+        """
+        :param states: ``(batch, state_dim)``
+        :param plans: actions in [-1, 1], ``(batch, horizon, act_dim)``
+        """
+
+    # the fit of a learned model (the algorithm calls these in this order)
+    def n_training_samples(self, buffer: TrajectoryBuffer) -> int:
+        """How many distinct training samples D holds (0: nothing to fit on yet)."""
+        raise NotImplementedError(f"{type(self).__name__} does not learn")
+
+    def fit_normalizers(self, buffer: TrajectoryBuffer, rng: np.random.Generator) -> None:
+        """Set the input and target statistics from D."""
+        raise NotImplementedError(f"{type(self).__name__} does not learn")
+
+    def sample_batch(
+        self, buffer: TrajectoryBuffer, batch_size: int, rng: np.random.Generator, validation: bool = False
+    ) -> Batch:
+        """A training (or held-out) batch from D, tensors on the model's device."""
+        raise NotImplementedError(f"{type(self).__name__} does not learn")
+
+    def loss(self, batch: Batch) -> th.Tensor:
+        """Scalar training loss on a batch of ``sample_batch``."""
+        raise NotImplementedError(f"{type(self).__name__} does not learn")
+
+    def validation_errors(self, buffer: TrajectoryBuffer) -> dict[str, float] | None:
+        """Errors on held-out episodes of D (None when there are none)."""
+        return None
 
 
 class Normalizer(nn.Module):
@@ -29,13 +120,20 @@ class Normalizer(nn.Module):
         return y * self.std + self.mean
 
 
-class PlanConditionalPredictor(nn.Module):
+class PlanConditionalPredictor(Predictor):
     """
     f_R(s_t, a_t..a_{t+R-1}) = s~_{t+R}: one MLP application predicts the state ``plan_range`` steps ahead, and
     (``predict_reward``) the sum of the R rewards. With ``plan_range=1`` it is the action-conditional predictor (ACP).
 
     Intermediate predictions (paper 2.2.1): a plan of R' <= R actions is zero-padded to R and the network is told
-    R' / R as an extra input, so that F_H works for any horizon H with ceil(H / R) applications.
+    R' / R as an extra input, so that F_H works for any horizon H with ceil(H / R) applications. The training
+    windows are of R and of H mod R steps (the chunks F_H uses), and, in episodes that ended by termination, the
+    shorter windows that end at the terminal state.
+
+    Termination: a second head on the last hidden layer predicts the probability that the window's episode
+    terminated within it. It is trained once D holds a terminated episode (until then no plan is predicted to
+    terminate, and the head costs nothing); F_H then weights each chunk's reward by the predicted probability of
+    being still alive, so a falling Hopper's plan loses the rewards it would not get.
 
     Inputs and targets are normalised with dataset statistics (``fit_normalizers``). With ``predict_delta`` the
     network predicts s_{t+R'} - s_t, otherwise the raw state s_{t+R'} as in the paper.
@@ -43,7 +141,8 @@ class PlanConditionalPredictor(nn.Module):
     :param obs_dim: size of a state
     :param act_dim: size of an action (actions in [-1, 1])
     :param plan_range: R, actions consumed per application
-    :param net_arch: hidden layer sizes (paper: nine layers of 1000)
+    :param horizon: H, the planning horizon (sets the short window length H mod R and the validation horizon)
+    :param net_arch: hidden layer sizes (default ``[256, 256, 256]``; paper: nine layers of 1000)
     :param activation_fn: activation between layers (paper: SELU)
     :param predict_delta: predict the change of state instead of the raw next state
     :param predict_reward: also predict the summed reward of the window
@@ -53,8 +152,9 @@ class PlanConditionalPredictor(nn.Module):
         self,
         obs_dim: int,
         act_dim: int,
-        plan_range: int,
-        net_arch: list[int],
+        plan_range: int = 50,
+        horizon: int | None = None,
+        net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.SELU,
         predict_delta: bool = True,
         predict_reward: bool = True,
@@ -62,46 +162,50 @@ class PlanConditionalPredictor(nn.Module):
         super().__init__()
         self.obs_dim = obs_dim
         self.act_dim = act_dim
-        self.plan_range = plan_range
+        self.plan_range = check_int("plan_range", plan_range)
+        self.horizon = plan_range if horizon is None else check_int("horizon", horizon)
+        self.net_arch = [256, 256, 256] if net_arch is None else [check_int("net_arch", size) for size in net_arch]
         self.predict_delta = predict_delta
         self.predict_reward = predict_reward
         self.output_dim = obs_dim + int(predict_reward)
         input_dim = obs_dim + plan_range * act_dim + 1
-        self.net = nn.Sequential(*create_mlp(input_dim, self.output_dim, list(net_arch), activation_fn))
+        self.net = nn.Sequential(*create_mlp(input_dim, self.output_dim, self.net_arch, activation_fn))
         if activation_fn is nn.SELU:
             # LeCun normal initialisation keeps SELU networks self-normalising (Klambauer et al., 2017)
             for layer in self.net:
                 if isinstance(layer, nn.Linear):
                     nn.init.normal_(layer.weight, std=1.0 / math.sqrt(layer.in_features))
                     nn.init.zeros_(layer.bias)
+        # drawn from its own stream, so that adding the head changed no other initial weight or random draw
+        with th.random.fork_rng(devices=[]):
+            th.manual_seed(th.initial_seed() + 1)
+            self.termination_head = nn.Linear(self.net_arch[-1] if self.net_arch else input_dim, 1)
+        self.register_buffer("termination_seen", th.zeros((), dtype=th.bool))
         self.obs_normalizer = Normalizer(obs_dim)
         self.target_normalizer = Normalizer(self.output_dim)
 
-    def fit_normalizers(
-        self, states: th.Tensor, window_states: th.Tensor, window_next_states: th.Tensor, window_rewards: th.Tensor
-    ) -> None:
-        """Set input statistics from ``states`` ``(n, obs_dim)`` and target statistics from sampled windows."""
-        self.obs_normalizer.fit(states)
-        self.target_normalizer.fit(self._raw_targets(window_states, window_next_states, window_rewards))
+    @property
+    def window_lengths(self) -> list[int]:
+        """R' values F_H asks for: R, and H mod R for the last chunk when R does not divide H."""
+        lengths = [self.plan_range]
+        if self.horizon % self.plan_range:
+            lengths.append(self.horizon % self.plan_range)
+        return lengths
 
-    def _raw_targets(self, states: th.Tensor, next_states: th.Tensor, reward_sums: th.Tensor) -> th.Tensor:
-        target = next_states - states if self.predict_delta else next_states
-        if self.predict_reward:
-            target = th.cat([target, reward_sums[:, None]], dim=1)
-        return target
+    @property
+    def learns_termination(self) -> bool:
+        return bool(self.termination_seen)
 
-    def normalized_targets(self, states: th.Tensor, next_states: th.Tensor, reward_sums: th.Tensor) -> th.Tensor:
-        """Training targets in normalised space, ``(batch, output_dim)``."""
-        return self.target_normalizer.normalize(self._raw_targets(states, next_states, reward_sums))
-
+    # ------------------------------------------------------------------ the model
     def forward_normalized(
         self, states: th.Tensor, actions: th.Tensor, n_steps: th.Tensor | int | None = None
-    ) -> th.Tensor:
+    ) -> tuple[th.Tensor, th.Tensor | None]:
         """
         :param states: s_t, ``(batch, obs_dim)``
         :param actions: a_t..a_{t+R'-1}, ``(batch, R', act_dim)`` with R' <= plan_range (zero-padded if shorter)
         :param n_steps: R' per row ``(batch,)`` or for all rows; default: ``actions.shape[1]``
-        :return: normalised prediction, ``(batch, output_dim)``
+        :return: normalised prediction ``(batch, output_dim)`` and the termination logit ``(batch,)`` (None while
+            no termination has been seen)
         """
         batch, length = actions.shape[:2]
         if length > self.plan_range:
@@ -115,34 +219,140 @@ class PlanConditionalPredictor(nn.Module):
         else:
             fraction = (n_steps.to(states.dtype) / self.plan_range)[:, None]
         features = th.cat([self.obs_normalizer.normalize(states), actions.reshape(batch, -1), fraction], dim=1)
-        return self.net(features)
+        if not self.learns_termination:
+            return self.net(features), None
+        hidden = self.net[:-1](features)
+        return self.net[-1](hidden), self.termination_head(hidden)[:, 0]
 
     def forward(
         self, states: th.Tensor, actions: th.Tensor, n_steps: th.Tensor | int | None = None
-    ) -> tuple[th.Tensor, th.Tensor | None]:
+    ) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None]:
         """
         # f_R(s_t, a_t..a_{t+R'-1}) = s~_{t+R'}
 
-        :return: predicted s_{t+R'} ``(batch, obs_dim)`` and summed reward ``(batch,)`` (None without reward head)
+        :return: predicted s_{t+R'} ``(batch, obs_dim)``, summed reward ``(batch,)`` (None without reward head) and
+            probability that the episode terminates within these R' steps ``(batch,)`` (None while none was seen)
         """
-        output = self.target_normalizer.denormalize(self.forward_normalized(states, actions, n_steps))
+        output, termination_logit = self.forward_normalized(states, actions, n_steps)
+        output = self.target_normalizer.denormalize(output)
         next_states = output[:, : self.obs_dim]
         if self.predict_delta:
             next_states = states + next_states
         reward_sums = output[:, self.obs_dim] if self.predict_reward else None
-        return next_states, reward_sums
+        termination = None if termination_logit is None else th.sigmoid(termination_logit)
+        return next_states, reward_sums, termination
 
-    def rollout(self, states: th.Tensor, plans: th.Tensor) -> tuple[th.Tensor, th.Tensor | None]:
+    def rollout(self, states: th.Tensor, plans: th.Tensor) -> Rollout:
         """
-        # F_H(s_t, a_t..a_{t+H-1}): f_R applied ceil(H / R) times, the last chunk with R' = H mod R actions.
+        # F_H(s_t, a_t..a_{t+H-1}): f_R applied ceil(H / R) times, the last chunk with R' = H mod R actions;
+        # the return sums each chunk's reward times the predicted probability of being alive at its start.
 
         :param states: ``(batch, obs_dim)``
         :param plans: ``(batch, horizon, act_dim)``
-        :return: predicted s_{t+H} ``(batch, obs_dim)`` and predicted return of the plan ``(batch,)`` (or None)
+        :return: s~_{t+H} ``(batch, 1, obs_dim)`` and the predicted return ``(batch, 1)`` (or None)
         """
-        total_reward = None
+        total_reward = alive = None
         for start in range(0, plans.shape[1], self.plan_range):
-            states, reward_sums = self(states, plans[:, start : start + self.plan_range])
+            states, reward_sums, termination = self(states, plans[:, start : start + self.plan_range])
             if reward_sums is not None:
+                if alive is not None:
+                    reward_sums = alive * reward_sums
                 total_reward = reward_sums if total_reward is None else total_reward + reward_sums
-        return states, total_reward
+            if termination is not None:
+                alive = 1.0 - termination if alive is None else alive * (1.0 - termination)
+        return Rollout(states[:, None], None if total_reward is None else total_reward[:, None])
+
+    # ------------------------------------------------------------------ fitting on windows of D
+    def _device(self) -> th.device:
+        return self.obs_normalizer.mean.device
+
+    def _windows(
+        self,
+        buffer: TrajectoryBuffer,
+        batch_size: int,
+        rng: np.random.Generator,
+        validation: bool,
+        window_length: int | None = None,
+    ) -> Batch:
+        """
+        Windows of D as tensors ``(states, actions, n_steps, next_states, reward_sums, terminations)``: f_R's
+        training windows (R' from ``window_lengths``, padded to R, terminal ones included), or with ``window_length``
+        whole plans of exactly that many steps.
+        """
+        if window_length is None:
+            samples = buffer.sample_windows(batch_size, self.plan_range, self.window_lengths, rng, validation)
+        else:
+            samples = buffer.sample_windows(
+                batch_size, window_length, [window_length], rng, validation, include_terminal=False
+            )
+        device = self._device()
+        return tuple(
+            th.as_tensor(array, device=device, dtype=th.float32 if array.dtype.kind == "f" else None)
+            for array in samples
+        )
+
+    def n_training_samples(self, buffer: TrajectoryBuffer) -> int:
+        return buffer.n_windows(min(self.window_lengths))
+
+    def fit_normalizers(self, buffer: TrajectoryBuffer, rng: np.random.Generator) -> None:
+        """Input statistics from all training states of D, target statistics from up to 20,000 sampled windows."""
+        states, _, _, next_states, reward_sums, _ = self._windows(
+            buffer, min(self.n_training_samples(buffer), 20_000), rng, validation=False
+        )
+        self.termination_seen.fill_(buffer.has_terminations)
+        device = self._device()
+        self.obs_normalizer.fit(th.as_tensor(buffer.states(), device=device, dtype=th.float32))
+        self.target_normalizer.fit(self._raw_targets(states, next_states, reward_sums))
+
+    def _raw_targets(self, states: th.Tensor, next_states: th.Tensor, reward_sums: th.Tensor) -> th.Tensor:
+        target = next_states - states if self.predict_delta else next_states
+        if self.predict_reward:
+            target = th.cat([target, reward_sums[:, None]], dim=1)
+        return target
+
+    def sample_batch(
+        self, buffer: TrajectoryBuffer, batch_size: int, rng: np.random.Generator, validation: bool = False
+    ) -> Batch:
+        return self._windows(buffer, batch_size, rng, validation)
+
+    def loss(self, batch: Batch) -> th.Tensor:
+        """||f_R(s_t, a_t..a_{t+R'-1}) - s_{t+R'}||^2 in normalised units (+ the termination head's cross-entropy)."""
+        states, actions, n_steps, next_states, reward_sums, terminations = batch
+        prediction, termination_logit = self.forward_normalized(states, actions, n_steps)
+        targets = self.target_normalizer.normalize(self._raw_targets(states, next_states, reward_sums))
+        loss = nn.functional.mse_loss(prediction, targets)
+        if termination_logit is not None:
+            loss = loss + nn.functional.binary_cross_entropy_with_logits(termination_logit, terminations)
+        return loss
+
+    @th.no_grad()
+    def validation_errors(self, buffer: TrajectoryBuffer, n_windows: int = 4096) -> dict[str, float] | None:
+        """
+        Errors of the model on held-out episodes (fixed samples of windows), None when there are none:
+        ``val_loss``, the training loss of f_R; ``val_state_error``, the mean squared error of s~_{t+R'} in units of
+        the state's std, which compares predictors whatever their target (``predict_delta`` or not); and over whole
+        plans of H steps, F_H's ``val_horizon_state_error`` and (with a reward head) ``val_horizon_return_error``,
+        the mean absolute error of the predicted return.
+        """
+        if buffer.n_windows(min(self.window_lengths), validation=True) == 0:
+            return None
+        windows = self._windows(buffer, n_windows, np.random.default_rng(0), validation=True)
+        states, actions, n_steps, next_states, _, _ = windows
+        predicted_states, _, _ = self(states, actions, n_steps)
+        errors = {
+            "val_loss": self.loss(windows).item(),
+            "val_state_error": self._scaled_error(predicted_states, next_states),
+        }
+        if buffer.n_windows(self.horizon, validation=True, include_terminal=False) > 0:
+            states, plans, _, final_states, returns, _ = self._windows(
+                buffer, n_windows, np.random.default_rng(1), validation=True, window_length=self.horizon
+            )
+            rollout = self.rollout(states, plans)
+            errors["val_horizon_state_error"] = self._scaled_error(rollout.final_states[:, 0], final_states)
+            if rollout.returns is not None:
+                errors["val_horizon_return_error"] = (rollout.returns[:, 0] - returns).abs().mean().item()
+        return errors
+
+    def _scaled_error(self, predicted: th.Tensor, true: th.Tensor) -> float:
+        """Mean squared error of states in units of each dimension's std."""
+        return ((predicted - true) / self.obs_normalizer.std).pow(2).mean().item()

@@ -8,13 +8,18 @@ the zoo's ``enjoy`` alike; ``MujocoSimulator`` rolls plans out from it.
 
 import os
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
 import numpy as np
+import torch as th
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from mujoco import rollout as mj_rollout
+from stable_baselines3.common.env_util import is_wrapped
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_mbrl.common.predictors import Predictor, Rollout, scale_action
 
 # what mj_getState/mj_setState read and write: time, qpos, qvel, act, history, mocap, userdata, plugins
 PHYSICS_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -193,21 +198,18 @@ class MujocoSimulator:
             return self._simulate_rollout(states, actions)
         return self._simulate_replay(states, actions)
 
-    def returns(self, states: np.ndarray, actions: np.ndarray, objective: str = "reward") -> np.ndarray:
+    def rollout(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """
-        Objective of each plan: ``"reward"``, the env's reward summed up to and including the first termination;
-        ``"x_progress"``, the change of qpos[0] (the root's x) over the plan.
+        The final physics state of each plan (at its first termination on the slow path) and its return, the env's
+        reward summed up to and including the first termination.
 
-        :return: ``(batch,)``
+        :return: ``(batch, n_physics)`` and ``(batch,)``
         """
         physics, rewards, terminated = self.simulate(states, actions)
-        if objective == "x_progress":
-            x_index = 1  # the physics state starts with the time, then qpos
-            last_step = np.isfinite(physics[:, :, x_index]).sum(axis=1) - 1  # the slow path stops at a termination
-            return physics[np.arange(len(physics)), last_step, x_index] - states[:, x_index]
+        last_step = np.isfinite(physics[:, :, 1]).sum(axis=1) - 1  # the slow path stops at a termination
         # a step counts while no earlier step has terminated
         alive = np.concatenate([np.ones_like(terminated[:, :1]), ~terminated[:, :-1]], axis=1).cumprod(axis=1)
-        return np.where(alive.astype(bool), rewards, 0.0).sum(axis=1)
+        return physics[np.arange(len(physics)), last_step], np.where(alive.astype(bool), rewards, 0.0).sum(axis=1)
 
     def _simulate_rollout(self, states, actions):
         # each action is held for frame_skip physics steps, as MujocoEnv.do_simulation
@@ -240,3 +242,54 @@ class MujocoSimulator:
                 if terminated[plan, step]:
                     break
         return physics, rewards, terminated
+
+
+class MujocoPredictor(Predictor):
+    """
+    The simulator as a predictor that does not learn: MJC(s_t, a_t..a_{t+H-1}) (paper 3.2), batched over plans.
+    It rolls out from the physics state at the end of each observation (``PhysicsStateObservation``), in float64;
+    its states are full physics states (time, qpos, ...), so x is qpos[0], index 1.
+
+    :param obs_dim: size of an observation (the env's observation, then the physics state)
+    :param act_dim: size of an action
+    :param simulator_env: ``{"id": env id, "kwargs": make kwargs}`` of the simulated env
+    :param n_threads: rollout threads (None: every core this process may use)
+    """
+
+    learns: ClassVar[bool] = False
+    own_x_index: ClassVar[int | None] = 1
+    observation_dtype: ClassVar[th.dtype] = th.float64
+
+    def __init__(self, obs_dim: int, act_dim: int, simulator_env: dict[str, Any] | None = None, n_threads=None):
+        super().__init__()
+        if simulator_env is None:
+            raise ValueError("predictor='mujoco' needs simulator_env, the id and kwargs of the simulated env")
+        self.simulator_env = simulator_env
+        self.simulator = MujocoSimulator(simulator_env["id"], simulator_env["kwargs"], n_threads)
+        space = self.simulator.env.action_space
+        self.register_buffer("action_low", th.as_tensor(space.low, dtype=th.float32).reshape(-1))
+        self.register_buffer("action_high", th.as_tensor(space.high, dtype=th.float32).reshape(-1))
+
+    @classmethod
+    def prepare_env(cls, env: Any) -> Any:
+        if isinstance(env, VecEnv):
+            if not all(env.env_is_wrapped(PhysicsStateObservation)):
+                raise ValueError(
+                    "env: predictor='mujoco' reads the simulator's state from the observation; build the VecEnv with "
+                    "make_vec_env(env_id, wrapper_class=sb3_mbrl.common.simulator.PhysicsStateObservation)"
+                )
+            return env
+        return env if is_wrapped(env, PhysicsStateObservation) else PhysicsStateObservation(env)
+
+    @classmethod
+    def kwargs_from_env(cls, env: Any) -> dict[str, Any]:
+        return {"simulator_env": env.get_attr("simulator_env")[0]}
+
+    def planning_states(self, observations: th.Tensor) -> th.Tensor:
+        return observations[:, -self.simulator.state_size :]
+
+    def rollout(self, states: th.Tensor, plans: th.Tensor) -> Rollout:
+        """:return: final physics states ``(batch, 1, n_physics)`` and returns ``(batch, 1)``, float64"""
+        actions = scale_action(plans, self.action_low, self.action_high).cpu().numpy()
+        final, returns = self.simulator.rollout(states.cpu().numpy(), actions)
+        return Rollout(th.as_tensor(final, device=plans.device)[:, None], th.as_tensor(returns, device=plans.device)[:, None])

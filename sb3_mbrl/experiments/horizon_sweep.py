@@ -84,7 +84,7 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
         candidate_std=config["candidate_std"],
         objective=config["objective"],
         planning_action_noise=config["planning_action_noise"],
-        policy_kwargs={"simulator_threads": threads},
+        policy_kwargs={"predictor_kwargs": {"n_threads": threads}},
         seed=config["seed"],
     )
     vec_env = model.get_env()
@@ -92,7 +92,7 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
     observation = vec_env.reset()
     state, episode_start = None, np.ones(1, dtype=bool)
     episode_return, steps, planning_seconds, done, info = 0.0, 0, 0.0, False, {}
-    root_angle_index = -model.policy.simulator.state_size + 3  # physics state: time, then qpos
+    root_angle_index = -model.policy.predictor.simulator.state_size + 3  # physics state: time, then qpos
     max_abs_root_angle = abs(float(observation[0, root_angle_index]))
     start = time.perf_counter()
     while not done:
@@ -108,7 +108,7 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
         if step_bar is not None:
             step_bar.update(1)
             step_bar.set_postfix(ret=f"{episode_return:.1f}", refresh=False)
-    model.policy.simulator.close()
+    model.policy.predictor.simulator.close()
     vec_env.close()
     return {
         **config,

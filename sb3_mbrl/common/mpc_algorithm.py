@@ -1,0 +1,482 @@
+"""The loop every MPC algorithm shares: on-policy data aggregation (paper Algorithm 1) around a predictor and a planner.
+
+``MPCAlgorithm`` owns ``learn``, episode collection, the trajectory dataset D, the fit of a learned predictor (with
+its rollback on divergence), logging and saving, as SB3's ``OffPolicyAlgorithm`` does for SAC and TD3. A subclass
+says which predictor and planner settings its hyperparameters make (``_predictor_kwargs``, ``_planner_kwargs``) and
+what one ``train()`` does.
+"""
+
+import copy
+import io
+import os
+import pathlib
+import sys
+import time
+from abc import abstractmethod
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import safe_mean
+from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
+from stable_baselines3.common.vec_env.patch_gym import _patch_env
+
+from sb3_mbrl.common.buffers import TrajectoryBuffer
+from sb3_mbrl.common.checks import check_float, check_int
+from sb3_mbrl.common.planners import Planner, resolve_planner
+from sb3_mbrl.common.policies import MPCPolicy, resolve_objective, resolve_predictor
+from sb3_mbrl.common.predictors import Predictor
+
+SelfMPCAlgorithm = TypeVar("SelfMPCAlgorithm", bound="MPCAlgorithm")
+
+
+class MPCAlgorithm(BaseAlgorithm):
+    """
+    Model-predictive control trained by on-policy data aggregation: D starts with episodes of the random policy
+    (open-loop plans from the planner's candidate distribution), then repeat {``train()``; collect
+    ``episodes_per_iteration`` episodes with the planner on all envs; aggregate them into D}. With a predictor that
+    does not learn (the simulator) there are no random episodes and nothing to fit.
+
+    :param policy: the policy (``"MlpPolicy"``), or the env when it is the only argument
+    :param env: env id, ``gym.Env`` or ``VecEnv`` (``n_envs >= 1``): 1-D Box observations, bounded Box actions
+    :param predictor: the model, a name of ``sb3_mbrl.common.policies.PREDICTORS`` or a ``Predictor`` subclass
+    :param planner: the optimiser over plans, a name of ``sb3_mbrl.common.planners.PLANNERS`` or a ``Planner``
+    :param objective: what the planner maximises, a name of ``sb3_mbrl.common.objectives.OBJECTIVES``
+    :param x_index: index of the x coordinate in the observation, for ``objective="x_progress"``
+    :param planning_action_noise: std of Gaussian noise on the model's actions during planning only
+    :param learning_rate: the predictor's learning rate, constant or schedule of the remaining progress
+    :param episodes_per_iteration: M, planner episodes collected between two fits
+    :param n_random_episodes: episodes of the random policy that start D
+    :param n_epochs: passes over D's training samples per fit
+    :param batch_size: samples per gradient step
+    :param buffer_size: transitions kept in D; the oldest episodes are dropped beyond it
+    :param validation_fraction: fraction of episodes held out to measure the validation errors
+    """
+
+    policy_aliases: ClassVar[dict[str, type[MPCPolicy]]] = {"MlpPolicy": MPCPolicy}
+    policy: MPCPolicy
+    # learn(total_timesteps=None) trains this many env steps
+    default_total_timesteps: ClassVar[int] = 50_000
+
+    def __init__(
+        self,
+        policy: str | type[MPCPolicy] | GymEnv,
+        env: GymEnv | str | None,
+        predictor: str | type[Predictor] = "pcp",
+        planner: str | type[Planner] = "cem",
+        objective: str = "reward",
+        x_index: int | None = None,
+        planning_action_noise: float = 0.0,
+        learning_rate: float | Schedule = 1e-3,
+        episodes_per_iteration: int = 4,
+        n_random_episodes: int = 5,
+        n_epochs: int = 10,
+        batch_size: int = 256,
+        buffer_size: int = 1_000_000,
+        validation_fraction: float = 0.1,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+    ):
+        if env is None and not (isinstance(policy, type) or policy in self.policy_aliases):
+            policy, env = "MlpPolicy", policy
+        self.predictor_class = resolve_predictor(predictor)
+        self.planner_class = resolve_planner(planner)
+        objective_type = resolve_objective(objective)
+        if objective_type.needs_x_index and self.predictor_class.own_x_index is None:
+            if isinstance(x_index, bool) or not isinstance(x_index, (int, np.integer)):
+                raise ValueError(
+                    f"objective={objective!r} needs x_index, the int index of x in the observation, got {x_index!r}"
+                )
+        check_float("planning_action_noise", planning_action_noise)
+        if not callable(learning_rate):
+            check_float("learning_rate", learning_rate)
+        check_int("episodes_per_iteration", episodes_per_iteration)
+        check_int("n_random_episodes", n_random_episodes, minimum=0)
+        check_int("n_epochs", n_epochs)
+        check_int("batch_size", batch_size)
+        check_int("buffer_size", buffer_size)
+        check_float("validation_fraction", validation_fraction, below=1.0)
+        if env is not None:
+            env = self.predictor_class.prepare_env(_make_env(env))
+            _check_env(env, buffer_size)
+            _check_spaces(type(self).__name__, env.observation_space, env.action_space)
+            if objective_type.needs_x_index and self.predictor_class.own_x_index is None:
+                if not 0 <= x_index < env.observation_space.shape[0]:
+                    raise ValueError(
+                        f"x_index must be in [0, {env.observation_space.shape[0]}) for this observation space, "
+                        f"got {x_index}"
+                    )
+
+        super().__init__(
+            policy=policy,
+            env=env,
+            learning_rate=learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            seed=seed,
+            supported_action_spaces=(spaces.Box,),
+        )
+        self.objective = objective
+        self.x_index = x_index
+        self.planning_action_noise = planning_action_noise
+        # what the predictor reads off the training env (the simulator: how to rebuild it), saved with the model
+        self.predictor_env_kwargs = self.predictor_class.kwargs_from_env(self.env) if env is not None else {}
+        self.episodes_per_iteration = episodes_per_iteration
+        self.n_random_episodes = n_random_episodes
+        self.n_epochs = n_epochs
+        self.batch_size = batch_size
+        self.buffer_size = buffer_size
+        self.validation_fraction = validation_fraction
+
+    @abstractmethod
+    def _predictor_kwargs(self) -> dict[str, Any]:
+        """The predictor's constructor arguments this algorithm's hyperparameters make."""
+
+    @abstractmethod
+    def _planner_kwargs(self) -> dict[str, Any]:
+        """The planner's constructor arguments this algorithm's hyperparameters make (``horizon`` among them)."""
+
+    @abstractmethod
+    def train(self) -> None:
+        """What happens between two collection phases (fit the predictor on D)."""
+
+    @property
+    def predictor(self) -> Predictor:
+        """The model the policy plans with (``predictor_class`` is the choice)."""
+        return self.policy.predictor
+
+    @property
+    def planner(self) -> Planner:
+        """The planner of the policy (``planner_class`` is the choice)."""
+        return self.policy.planner
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self._rng = np.random.default_rng(self.seed)
+        # the random policy's draws, from a stream of their own
+        self._random_policy_generator = th.Generator()
+        if self.seed is None:
+            self._random_policy_generator.seed()
+        else:
+            self._random_policy_generator.manual_seed(self.seed)
+        policy_kwargs = dict(self.policy_kwargs)
+        predictor_kwargs = {**self._predictor_kwargs(), **self.predictor_env_kwargs}
+        predictor_kwargs.update(policy_kwargs.pop("predictor_kwargs", {}))
+        planner_kwargs = {**self._planner_kwargs(), **policy_kwargs.pop("planner_kwargs", {})}
+        self.policy = self.policy_class(
+            self.observation_space,
+            self.action_space,
+            self.lr_schedule,
+            predictor_class=self.predictor_class,
+            predictor_kwargs=predictor_kwargs,
+            planner_class=self.planner_class,
+            planner_kwargs=planner_kwargs,
+            objective=self.objective,
+            x_index=self.x_index,
+            planning_action_noise=self.planning_action_noise,
+            **policy_kwargs,
+        ).to(self.device)
+        self.replay_buffer = TrajectoryBuffer(
+            self.policy.obs_dim, self.policy.act_dim, self.buffer_size, self.validation_fraction
+        )
+        self._plan_state: th.Tensor | None = None  # warm start of the envs being trained on
+        self._open_episodes: list[dict[str, list]] | None = None
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        _check_env(env, self.buffer_size)
+        super().set_env(env, force_reset)
+
+    # ---------------------------------------------------------------- Algorithm 1
+    def learn(
+        self: SelfMPCAlgorithm,
+        total_timesteps: int | None = None,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfMPCAlgorithm:
+        """
+        Algorithm 1: random-policy episodes first, then repeat {``train()``; collect ``episodes_per_iteration``
+        episodes with the planner on all envs; aggregate them into D}.
+
+        :param total_timesteps: env steps to train for (random episodes included); None: ``default_total_timesteps``
+        :param callback: called once per VecEnv step; training stops when ``on_step()`` returns False
+        :param log_interval: dump the logs every this many iterations
+        :param tb_log_name: TensorBoard run name (default: the algorithm's class name)
+        """
+        if total_timesteps is None:
+            total_timesteps = self.default_total_timesteps
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
+        )
+        if reset_num_timesteps or self._open_episodes is None:
+            self._start_open_episodes()
+        callback.on_training_start(locals(), globals())
+        iteration = 0
+        # D <- trajectories from the random policy
+        missing_random = self.n_random_episodes - self.replay_buffer.n_episodes_added if self.policy.learns else 0
+        continue_training = missing_random <= 0 or self.collect_episodes(
+            callback, missing_random, total_timesteps, random_policy=True
+        )
+        while continue_training and self.num_timesteps < total_timesteps:
+            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+            if self.policy.learns:
+                self.train()
+            # for m = 1..M: act with p_t = argmax r^(F_H(s_t, .)) and aggregate D <- D u episode
+            continue_training = self.collect_episodes(callback, self.episodes_per_iteration, total_timesteps)
+            iteration += 1
+            if log_interval is not None and iteration % log_interval == 0:
+                self.dump_logs(iteration)
+        # episodes still running keep their data as truncated episodes; the next learn() continues from here
+        self._close_open_episodes()
+        callback.on_training_end()
+        return self
+
+    def fit_predictor(self) -> list[float]:
+        """
+        theta <- argmin E_D loss(batch) for ``n_epochs`` passes over D's training samples, by the predictor's own
+        batches and loss. A fit whose loss turns non-finite is undone (parameters and optimizer state as before).
+
+        :return: the mean training loss of each epoch
+        """
+        buffer, policy, predictor = self.replay_buffer, self.policy, self.policy.predictor
+        n_samples = predictor.n_training_samples(buffer)
+        if n_samples == 0:
+            raise RuntimeError(self._no_training_data_message())
+        policy.set_training_mode(True)
+        self._update_learning_rate(policy.optimizer)
+        last_good = copy.deepcopy((predictor.state_dict(), policy.optimizer.state_dict()))
+        predictor.fit_normalizers(buffer, self._rng)
+        n_batches = max(1, -(-n_samples // self.batch_size))
+        losses = []
+        for _ in range(self.n_epochs):
+            epoch_loss = th.zeros((), device=self.device)
+            for _ in range(n_batches):
+                loss = predictor.loss(predictor.sample_batch(buffer, self.batch_size, self._rng))
+                policy.optimizer.zero_grad()
+                loss.backward()
+                policy.optimizer.step()
+                epoch_loss += loss.detach()
+            losses.append(epoch_loss.item() / n_batches)
+            if not np.isfinite(losses[-1]):
+                predictor.load_state_dict(last_good[0])
+                policy.optimizer.load_state_dict(last_good[1])
+                raise RuntimeError(
+                    f"the predictor's fit diverged (training loss {losses[-1]}); its parameters were restored to "
+                    "those before this fit and training stopped. Lower learning_rate."
+                )
+        self._n_updates += self.n_epochs * n_batches
+        policy.set_training_mode(False)
+        return losses
+
+    def _no_training_data_message(self) -> str:
+        buffer = self.replay_buffer
+        message = f"the dataset has no training sample for the predictor ({buffer.n_transitions} transitions"
+        if buffer.n_episodes_added > len(buffer):
+            return (
+                f"{message}, the last {len(buffer)} episodes): buffer_size={self.buffer_size} keeps too few "
+                "transitions to hold the episodes it needs; raise buffer_size"
+            )
+        return f"{message} in {len(buffer)} episodes); collect more episodes (n_random_episodes) first"
+
+    @th.no_grad()
+    def validation_errors(self) -> dict[str, float] | None:
+        """The predictor's errors on the held-out episodes of D (None when there are none)."""
+        return self.policy.predictor.validation_errors(self.replay_buffer)
+
+    # ---------------------------------------------------------------- acting and collecting
+    def collect_episodes(
+        self, callback: BaseCallback, n_episodes: int, total_timesteps: int, random_policy: bool = False
+    ) -> bool:
+        """
+        Step all envs until ``n_episodes`` episodes have ended (or ``total_timesteps`` is reached), adding each ended
+        episode to D. Acts with the planner, or with the random policy (open-loop plans from the planner's C).
+
+        :return: False when a callback asked to stop
+        """
+        assert self.env is not None
+        callback.on_rollout_start()
+        n_ended, planning_seconds, n_planned = 0, 0.0, 0
+        while n_ended < n_episodes and self.num_timesteps < total_timesteps:
+            if random_policy:
+                actions = self._random_actions()
+            else:
+                start = time.perf_counter()
+                observations = th.as_tensor(
+                    np.asarray(self._last_obs), dtype=self.policy.observation_dtype, device=self.device
+                ).reshape(self.n_envs, -1)
+                mask = None if self._plan_state is None else ~th.as_tensor(self._last_episode_starts, device=self.device)
+                # the warm start stays on the device from one step to the next
+                actions, self._plan_state = self.policy.plan(observations, self._plan_state, mask)
+                planning_seconds += time.perf_counter() - start
+                n_planned += 1
+            env_actions = self.policy.scale_action(actions).cpu().numpy()
+            new_obs, rewards, dones, infos = self.env.step(env_actions.reshape(self.n_envs, *self.action_space.shape))
+            self.num_timesteps += self.n_envs
+            self._update_info_buffer(infos, dones)
+            n_ended += self._record_step(actions.cpu().numpy(), new_obs, rewards, dones, infos)
+            self._last_obs, self._last_episode_starts = new_obs, dones
+            callback.update_locals(locals())
+            if not callback.on_step():
+                callback.on_rollout_end()
+                return False
+        if n_planned:
+            self.logger.record("rollout/planning_ms_per_step", 1000.0 * planning_seconds / n_planned)
+        callback.on_rollout_end()
+        return True
+
+    def _random_actions(self) -> th.Tensor:
+        """Next action of each env's open-loop plan from C, ``(n_envs, act_dim)`` in [-1, 1]."""
+        no_action = np.zeros(self.policy.act_dim, np.float32)
+        previous = np.array([ep["actions"][-1] if ep["actions"] else no_action for ep in self._open_episodes])
+        has_previous = th.as_tensor([bool(ep["actions"]) for ep in self._open_episodes])
+        actions = self.policy.planner.sampler.next_actions(
+            th.as_tensor(previous, dtype=th.float32), has_previous, self._random_policy_generator
+        )
+        return actions.to(self.device)
+
+    def _record_step(self, actions, new_obs, rewards, dones, infos) -> int:
+        """Append one VecEnv step to the open episodes; move ended ones into D. :return: episodes ended"""
+        n_ended = 0
+        for env_index, episode in enumerate(self._open_episodes):
+            next_obs = infos[env_index]["terminal_observation"] if dones[env_index] else new_obs[env_index]
+            if not (np.isfinite(next_obs).all() and np.isfinite(rewards[env_index])):
+                raise ValueError(
+                    f"env {env_index} returned a non-finite observation or reward at step {self.num_timesteps}; "
+                    "training stopped and the episode was not added to the dataset"
+                )
+            episode["actions"].append(actions[env_index])
+            episode["rewards"].append(rewards[env_index])
+            episode["states"].append(next_obs)
+            if dones[env_index]:
+                terminated = not infos[env_index].get("TimeLimit.truncated", False)
+                self.replay_buffer.add_episode(episode["states"], episode["actions"], episode["rewards"], terminated)
+                self._open_episodes[env_index] = _open_episode(new_obs[env_index])
+                n_ended += 1
+        return n_ended
+
+    def _start_open_episodes(self) -> None:
+        observations = np.asarray(self._last_obs).reshape(self.n_envs, -1)
+        if not np.isfinite(observations).all():
+            raise ValueError("the env's reset returned a non-finite observation")
+        self._open_episodes = [_open_episode(obs) for obs in observations]
+        self._plan_state = None
+        self._last_episode_starts = np.ones(self.n_envs, dtype=bool)
+
+    def _close_open_episodes(self) -> None:
+        for episode in self._open_episodes or []:
+            self.replay_buffer.add_episode(episode["states"], episode["actions"], episode["rewards"])
+        if self._last_obs is not None:
+            # the envs go on from their current observations as fresh segments
+            self._open_episodes = [_open_episode(obs) for obs in np.asarray(self._last_obs)]
+
+    def dump_logs(self, iteration: int) -> None:
+        """Write the iteration's logs (stdout, TensorBoard)."""
+        time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
+        self.logger.record("time/iterations", iteration, exclude="tensorboard")
+        if self.ep_info_buffer:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in self.ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([info["l"] for info in self.ep_info_buffer]))
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(step=self.num_timesteps)
+
+    # ---------------------------------------------------------------- persistence
+    def _excluded_save_params(self) -> list[str]:
+        excluded = ["replay_buffer", "_rng", "_random_policy_generator", "_plan_state", "_open_episodes"]
+        return [*super()._excluded_save_params(), *excluded]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.optimizer"] if self.policy.learns else ["policy"], []
+
+    def save(self, path: str | pathlib.Path | io.BufferedIOBase, *args, **kwargs) -> None:
+        """Save the model (``.zip``) atomically: an interrupted save leaves the previous file intact."""
+        if isinstance(path, io.BufferedIOBase):
+            return super().save(path, *args, **kwargs)
+        final = _with_suffix(path, "zip")
+        temporary = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+        super().save(temporary, *args, **kwargs)
+        os.replace(temporary, final)
+
+    def save_replay_buffer(self, path: str | pathlib.Path) -> None:
+        """Save the trajectory dataset D (``.pkl``) atomically, so that training can resume where it stopped."""
+        final = _with_suffix(path, "pkl")
+        temporary = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+        save_to_pkl(temporary, self.replay_buffer, self.verbose)
+        os.replace(temporary, final)
+
+    def load_replay_buffer(self, path: str | pathlib.Path, truncate_last_traj: bool = True) -> None:
+        """
+        Load a trajectory dataset saved by ``save_replay_buffer``. ``truncate_last_traj`` is accepted for SB3's and
+        the zoo's signature and has nothing to do: the dataset only ever holds whole (ended or truncated) episodes.
+        """
+        buffer = load_from_pkl(path, self.verbose)
+        if not isinstance(buffer, TrajectoryBuffer):
+            raise TypeError(f"{path} does not hold a TrajectoryBuffer but a {type(buffer).__name__}")
+        if (buffer.obs_dim, buffer.act_dim) != (self.policy.obs_dim, self.policy.act_dim):
+            raise ValueError(
+                f"the dataset has obs_dim={buffer.obs_dim}, act_dim={buffer.act_dim}; "
+                f"this model has {self.policy.obs_dim}, {self.policy.act_dim}"
+            )
+        self.replay_buffer = buffer
+
+
+def _open_episode(observation: np.ndarray) -> dict[str, list]:
+    """An episode being collected, starting at ``observation``."""
+    return {"states": [observation], "actions": [], "rewards": []}
+
+
+def _with_suffix(path: str | pathlib.Path, suffix: str) -> pathlib.Path:
+    path = pathlib.Path(path)
+    return path if path.suffix else path.with_name(f"{path.name}.{suffix}")
+
+
+def _make_env(env: GymEnv | str) -> GymEnv:
+    if isinstance(env, str):
+        import gymnasium as gym
+
+        env = gym.make(env)
+    return env if isinstance(env, VecEnv) else _patch_env(env)
+
+
+def _check_env(env: GymEnv, buffer_size: int) -> None:
+    """Refuse a ``VecNormalize``d env, and a ``buffer_size`` that cannot hold one whole episode."""
+    if isinstance(env, VecEnv) and unwrap_vec_normalize(env) is not None:
+        raise ValueError(
+            "env: a VecNormalize'd env would put observations and rewards normalised by moving statistics into the "
+            "dataset, so that old and new data disagree; MPC algorithms normalise inside their predictor. Pass the "
+            "env without VecNormalize (rl-zoo3: normalize: false)"
+        )
+    spec = env.get_attr("spec")[0] if isinstance(env, VecEnv) else env.spec
+    max_steps = getattr(spec, "max_episode_steps", None)
+    if max_steps is not None and buffer_size < max_steps:
+        raise ValueError(
+            f"buffer_size={buffer_size} is smaller than one episode of this env (max_episode_steps={max_steps}): "
+            f"the dataset could not hold a whole episode; use buffer_size >= {max_steps}"
+        )
+
+
+def _check_spaces(algorithm: str, observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    if not (isinstance(observation_space, spaces.Box) and len(observation_space.shape) == 1):
+        raise ValueError(f"env: {algorithm} needs a 1-D Box observation space, got {observation_space}")
+    if not isinstance(action_space, spaces.Box):
+        raise ValueError(f"env: {algorithm} needs a Box action space, got {action_space}")
+    if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
+        raise ValueError(f"env: {algorithm} needs a Box action space with finite bounds, got {action_space}")

@@ -1,0 +1,52 @@
+"""What the planner maximises, read in one place: a plan's score from the predictor's rollout of it (paper 2.3.1)."""
+
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import torch as th
+
+from sb3_mbrl.common.predictors import Rollout
+
+
+class Objective(ABC):
+    """A batched score of rolled-out plans; with several particles per plan, their mean."""
+
+    # whether the predictor must predict rewards for it
+    needs_reward: ClassVar[bool] = True
+    # whether it reads the x coordinate (then a learned predictor needs the user's x_index)
+    needs_x_index: ClassVar[bool] = False
+
+    @abstractmethod
+    def __call__(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
+        """
+        :param states: the states the plans start from, ``(batch, state_dim)``
+        :param rollout: the predictor's rollout of each plan
+        :return: ``(batch,)``, higher is better
+        """
+
+
+class RewardObjective(Objective):
+    """The predicted sum of the env's rewards over H, counted until a predicted termination (any env)."""
+
+    def __call__(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
+        return rollout.returns.mean(dim=1)
+
+
+class XProgressObjective(Objective):
+    """
+    The paper's sparse objective r^(s_{t+H}) = s~_{t+H}[x] - s_t[x], the x distance travelled over the plan.
+
+    :param x_index: index of x in the predictor's states
+    """
+
+    needs_reward = False
+    needs_x_index = True
+
+    def __init__(self, x_index: int):
+        self.x_index = x_index
+
+    def __call__(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
+        return (rollout.final_states[..., self.x_index] - states[:, None, self.x_index]).mean(dim=1)
+
+
+OBJECTIVES: dict[str, type[Objective]] = {"reward": RewardObjective, "x_progress": XProgressObjective}

@@ -1,0 +1,241 @@
+"""The MPC policy: a predictor, a planner and an objective that together act by model-predictive control."""
+
+import hashlib
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+from sb3_mbrl.common.checks import lookup_class
+from sb3_mbrl.common.objectives import OBJECTIVES, Objective
+from sb3_mbrl.common.planners import Planner, resolve_planner
+from sb3_mbrl.common.predictors import PlanConditionalPredictor, Predictor, scale_action
+from sb3_mbrl.common.simulator import MujocoPredictor
+
+# predictor="name" -> class, as SB3's policy_aliases. "pcp": the learned f_R (R=1: the ACP); "mujoco": the
+# simulator itself, MJC (paper 3.2), which needs no learning
+PREDICTORS: dict[str, type[Predictor]] = {"pcp": PlanConditionalPredictor, "mujoco": MujocoPredictor}
+
+
+def resolve_predictor(name: str | type[Predictor]) -> type[Predictor]:
+    """The predictor class of a ``predictor`` setting (a name of ``PREDICTORS`` or a ``Predictor`` subclass)."""
+    return lookup_class("predictor", name, PREDICTORS, Predictor)
+
+
+def resolve_objective(name: str) -> type[Objective]:
+    """The objective class of an ``objective`` setting (a name of ``OBJECTIVES``)."""
+    return lookup_class("objective", name, OBJECTIVES, Objective)
+
+
+class MPCPolicy(BasePolicy):
+    """
+    p_t = argmax_{a_t..a_{t+H-1}} objective(F_H(s_t, a_t..a_{t+H-1})), then a_t = head(p_t) (model-predictive control).
+
+    The policy's recurrent ``state`` (as in SB3's ``predict``) is the planner's warm start of each env (for CEM the K
+    elites of the previous timestep, ``(n_envs, n_elites, horizon, act_dim)``). It is reset where ``episode_start``
+    is set.
+
+    :param observation_space: 1-D Box
+    :param action_space: bounded Box; the planner works in [-1, 1] and actions are mapped onto it
+    :param lr_schedule: learning rate schedule of the predictor's optimizer
+    :param predictor_class: the model, a name of ``PREDICTORS`` or a ``Predictor`` subclass
+    :param predictor_kwargs: its constructor arguments (after ``obs_dim, act_dim``)
+    :param planner_class: the optimiser over plans, a name of ``PLANNERS`` or a ``Planner`` subclass
+    :param planner_kwargs: its constructor arguments (after ``act_dim``; ``horizon`` among them)
+    :param objective: a name of ``OBJECTIVES``: ``"reward"`` or ``"x_progress"``
+    :param x_index: index of the x coordinate in the observation, for ``objective="x_progress"`` with a predictor
+        that does not know it (the simulator does)
+    :param planning_action_noise: std of Gaussian noise added (in [-1, 1] units, then clipped) to every action the
+        model is given while planning; the executed action stays noise-free (paper 3.2, footnote 3)
+    :param net_arch: hidden layers of a learned predictor (its default if None)
+    :param activation_fn: activation of a learned predictor (paper: SELU)
+    :param optimizer_class: optimizer of a learned predictor (paper: AMSGrad)
+    :param optimizer_kwargs: its keyword arguments
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        predictor_class: str | type[Predictor] = "pcp",
+        predictor_kwargs: dict[str, Any] | None = None,
+        planner_class: str | type[Planner] = "cem",
+        planner_kwargs: dict[str, Any] | None = None,
+        objective: str = "reward",
+        x_index: int | None = None,
+        planning_action_noise: float = 0.0,
+        net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.SELU,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ):
+        if optimizer_kwargs is None:
+            optimizer_kwargs = {"amsgrad": True}
+        super().__init__(
+            observation_space, action_space, optimizer_class=optimizer_class, optimizer_kwargs=optimizer_kwargs
+        )
+        self.predictor_class = resolve_predictor(predictor_class)
+        self.planner_class = resolve_planner(planner_class)
+        self.predictor_kwargs = dict(predictor_kwargs or {})
+        self.planner_kwargs = dict(planner_kwargs or {})
+        self.objective_name = objective
+        self.x_index = x_index
+        self.planning_action_noise = planning_action_noise
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self.obs_dim = int(np.prod(observation_space.shape))
+        self.act_dim = int(np.prod(action_space.shape))
+
+        objective_type = resolve_objective(objective)
+        model_kwargs = dict(self.predictor_kwargs)
+        if self.predictor_class.learns:
+            model_kwargs.update(
+                net_arch=net_arch, activation_fn=activation_fn, predict_reward=objective_type.needs_reward
+            )
+        self.predictor = self.predictor_class(self.obs_dim, self.act_dim, **model_kwargs)
+        self.planner = self.planner_class(act_dim=self.act_dim, **self.planner_kwargs)
+        if objective_type.needs_x_index:
+            own_x = self.predictor.own_x_index
+            self.objective = objective_type(own_x if own_x is not None else x_index)
+        else:
+            self.objective = objective_type()
+        self.optimizer: th.optim.Optimizer | None = None
+        if self.predictor.learns:
+            self.optimizer = self.optimizer_class(
+                self.predictor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+            )
+        self.observation_dtype = self.predictor.observation_dtype
+        self.register_buffer("action_low", th.as_tensor(action_space.low, dtype=th.float32).reshape(-1))
+        self.register_buffer("action_high", th.as_tensor(action_space.high, dtype=th.float32).reshape(-1))
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            predictor_class=self.predictor_class,
+            predictor_kwargs=self.predictor_kwargs,
+            planner_class=self.planner_class,
+            planner_kwargs=self.planner_kwargs,
+            objective=self.objective_name,
+            x_index=self.x_index,
+            planning_action_noise=self.planning_action_noise,
+            net_arch=self.net_arch,
+            activation_fn=self.activation_fn,
+        )
+        return data
+
+    @property
+    def learns(self) -> bool:
+        """Whether there is a model to fit (False for the simulator)."""
+        return self.predictor.learns
+
+    def score(self, observations: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> th.Tensor:
+        """
+        Objective of each plan under the model: all plans of all envs in one rollout.
+
+        :param observations: s_t, ``(n_envs, obs_dim)``
+        :param plans: ``(n_envs, n_candidates, horizon, act_dim)``
+        :return: ``(n_envs, n_candidates)``
+        """
+        n_envs, n_plans = plans.shape[:2]
+        if self.planning_action_noise > 0:
+            noise = th.randn(plans.shape, generator=generator, device=plans.device)
+            plans = (plans + self.planning_action_noise * noise).clamp_(-1.0, 1.0)
+        states = self.predictor.planning_states(observations)
+        states = states[:, None].expand(n_envs, n_plans, states.shape[-1]).reshape(n_envs * n_plans, -1)
+        rollout = self.predictor.rollout(states, plans.reshape(n_envs * n_plans, *plans.shape[2:]))
+        return self.objective(states, rollout).reshape(n_envs, n_plans)
+
+    @th.no_grad()
+    def plan(
+        self,
+        observations: th.Tensor,
+        warm_start: th.Tensor | None = None,
+        warm_start_mask: th.Tensor | None = None,
+        generator: th.Generator | None = None,
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """
+        One MPC step: shift the warm start, optimise the plans, return the first action.
+
+        :param observations: ``(n_envs, obs_dim)``
+        :param warm_start: the planner's state of the previous timestep (not yet shifted)
+        :param warm_start_mask: which envs have a warm start, ``(n_envs,)``
+        :return: actions in [-1, 1] ``(n_envs, act_dim)`` and the planner's new state
+        """
+        if warm_start is not None:
+            warm_start = self.planner.shift(warm_start, generator)
+        return self.planner.optimize(
+            lambda plans: self.score(observations, plans, generator),
+            observations.shape[0],
+            device=observations.device,
+            warm_start=warm_start,
+            warm_start_mask=warm_start_mask,
+            generator=generator,
+        )
+
+    def scale_action(self, action: th.Tensor) -> th.Tensor:
+        """Planner space [-1, 1] -> action space [low, high]."""
+        return scale_action(action, self.action_low, self.action_high)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        observation = observation.to(self.observation_dtype)
+        actions, _ = self.plan(observation, generator=self._generator(deterministic, observation))
+        return self.scale_action(actions)
+
+    def _generator(self, deterministic: bool, *inputs: th.Tensor | np.ndarray | None) -> th.Generator | None:
+        """With ``deterministic``, a generator seeded from the inputs, so that the same inputs plan alike."""
+        if not deterministic:
+            return None
+        digest = hashlib.blake2b(digest_size=8)
+        for value in inputs:
+            if value is not None:
+                value = value.detach().cpu().numpy() if isinstance(value, th.Tensor) else value
+                digest.update(np.ascontiguousarray(value).tobytes())
+        generator = th.Generator(device=self.device)
+        generator.manual_seed(int.from_bytes(digest.digest(), "little") & (2**63 - 1))
+        return generator
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: np.ndarray | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        :param observation: ``(n_envs, obs_dim)`` or one ``(obs_dim,)``
+        :param state: the planner's warm start from the previous call (``planner.warm_start_shape(n_envs)``), or None
+        :param episode_start: ``(n_envs,)``, where set the warm start is dropped
+        :param deterministic: the same (parameters, observation, state) give the same action
+        :return: actions in the action space and the new state
+        """
+        self.set_training_mode(False)
+        obs_tensor, vectorized_env = self.obs_to_tensor(observation)
+        obs_tensor = obs_tensor.to(self.observation_dtype)
+        if not th.isfinite(obs_tensor).all():
+            raise ValueError("observation contains non-finite values (NaN or inf); the planner cannot act on it")
+        n_envs = obs_tensor.shape[0]
+        warm_start = warm_start_mask = None
+        if state is not None:
+            expected = self.planner.warm_start_shape(n_envs)
+            if np.shape(state) != expected:
+                raise ValueError(f"state must be the warm-start plans of shape {expected}, got {np.shape(state)}")
+            warm_start = th.as_tensor(state, dtype=th.float32, device=self.device)
+            if episode_start is not None:
+                keep = ~np.asarray(episode_start, dtype=bool).reshape(-1)
+                # an env whose episode starts plans from scratch: its old plans must not matter, not even to the seed
+                keep_tensor = th.as_tensor(keep, device=self.device)
+                warm_start = warm_start * keep_tensor.reshape(-1, *([1] * (warm_start.ndim - 1)))
+                warm_start_mask = keep_tensor
+                if not keep.any():
+                    warm_start = warm_start_mask = None
+        generator = self._generator(deterministic, obs_tensor, warm_start, warm_start_mask)
+        actions, planner_state = self.plan(obs_tensor, warm_start, warm_start_mask, generator)
+        actions = self.scale_action(actions).cpu().numpy().reshape((-1, *self.action_space.shape))
+        if not vectorized_env:
+            actions = actions.squeeze(axis=0)
+        return actions, planner_state.cpu().numpy()
