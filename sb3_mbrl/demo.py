@@ -1,18 +1,34 @@
 """
-The main job: train PCPMPC with its default hyperparameters, then evaluate it next to a random policy.
+The main job: train PCPMPC, then evaluate it next to a random policy. An env with an entry in
+``hyperparams/pcpmpc.yml`` trains with that entry's settings (Swimmer-v5: the long plan R=50, H=100), any other env
+with the package defaults.
 
     python -m sb3_mbrl.demo                      # Swimmer-v5, default budget, progress bar
-    python -m sb3_mbrl.demo --env HalfCheetah-v5 --total-timesteps 20000
+    python -m sb3_mbrl.demo --env Hopper-v5 --total-timesteps 20000
 """
 
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
+import torch as th
+import yaml
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_mbrl import PCPMPC
 from sb3_mbrl.common.evaluation import UniformRandomPolicy, evaluate
+from sb3_mbrl.zoo import ALGO_NAME, hyperparams_dir
+
+# keys of a zoo entry that are about the harness, not the model
+HARNESS_KEYS = ("policy", "n_timesteps", "n_envs")
+
+
+def zoo_settings(env_id: str) -> dict[str, Any]:
+    """The model settings of ``env_id``'s entry in ``hyperparams/pcpmpc.yml`` (empty: the package defaults)."""
+    with open(hyperparams_dir() / f"{ALGO_NAME}.yml") as file:
+        entry = (yaml.safe_load(file) or {}).get(env_id, {})
+    return {key: value for key, value in entry.items() if key not in HARNESS_KEYS}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -24,10 +40,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--save-path", default="runs/pcpmpc_{env}.zip", help="where the trained model goes")
     parser.add_argument("--tensorboard-log", default="runs/tb")
+    parser.add_argument("--torch-threads", type=int, default=1, help="small networks gain nothing from more")
     args = parser.parse_args(argv)
+    th.set_num_threads(args.torch_threads)
 
     env = make_vec_env(args.env, n_envs=args.n_envs, seed=args.seed)
-    model = PCPMPC(env, seed=args.seed, verbose=1, tensorboard_log=args.tensorboard_log)
+    settings = zoo_settings(args.env)
+    print(f"{args.env}: {settings or 'the package defaults'}")
+    model = PCPMPC(env, seed=args.seed, verbose=1, tensorboard_log=args.tensorboard_log, **settings)
     started = time.time()
     model.learn(args.total_timesteps, progress_bar=True)
     train_seconds = time.time() - started

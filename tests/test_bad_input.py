@@ -4,7 +4,7 @@ import pytest
 import torch as th
 
 from sb3_mbrl import PCPMPC
-from tests.conftest import TINY, DiscreteObservationEnv, NonFiniteAfter, short_swimmer
+from tests.conftest import TINY, DiscreteObservationEnv, NonFiniteAfter, WalkToTheEdge, short_swimmer
 
 
 @pytest.mark.parametrize(
@@ -92,3 +92,26 @@ def test_diverging_fit_stops_with_clear_error_and_restores_the_predictor(tmp_pat
     after = model.policy.predictor.state_dict()  # weights and normalisers as before the fit
     assert all(th.equal(before[k], after[k]) for k in before)
     assert {name: (tmp_path / name).read_bytes() for name in saved} == saved
+
+
+def test_vec_normalize_is_refused_with_what_to_do():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = VecNormalize(make_vec_env(short_swimmer, n_envs=1))
+    with pytest.raises(ValueError, match=r"VecNormalize.*normalise inside their predictor.*normalize: false"):
+        PCPMPC(env, **TINY)
+    model = PCPMPC(make_vec_env(short_swimmer, n_envs=1), **TINY)
+    with pytest.raises(ValueError, match="VecNormalize"):
+        model.set_env(env)
+
+
+def test_buffer_size_that_cannot_hold_the_data_names_buffer_size():
+    with pytest.raises(ValueError, match=r"buffer_size=50 is smaller than one episode .*max_episode_steps=100"):
+        PCPMPC(short_swimmer(), **{**TINY, "buffer_size": 50})
+    # an env whose episode length the constructor cannot know: D keeps only the last 20-step episode, which is
+    # held out, and the fit says that buffer_size is the cause
+    env = gym.wrappers.TimeLimit(WalkToTheEdge(edge=100.0), max_episode_steps=20)
+    model = PCPMPC(env, seed=0, **{**TINY, "buffer_size": 10})
+    with pytest.raises(RuntimeError, match="buffer_size=10 keeps too few transitions"):
+        model.learn(total_timesteps=200)
