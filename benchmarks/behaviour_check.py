@@ -2,9 +2,13 @@
 Fixed-seed behaviour check of a refactoring: train PCPMPC with explicit hyperparameters, record every action the
 envs were given and the predictor's parameters, and compare two such records.
 
-    python benchmarks/behaviour_check.py run --out before.npz      # on the old code
-    python benchmarks/behaviour_check.py run --out after.npz       # on the new code
-    python benchmarks/behaviour_check.py compare before.npz after.npz
+    git worktree add /tmp/before 169a209 && git -C /tmp/before apply "$PWD/benchmarks/behaviour_check_before.patch"
+    PYTHONPATH=/tmp/before python benchmarks/behaviour_check.py run --out /tmp/before.npz   # the old code
+    python benchmarks/behaviour_check.py run --out /tmp/after.npz                          # the new code
+    python benchmarks/behaviour_check.py compare /tmp/before.npz /tmp/after.npz
+
+169a209 is the last commit before the redesign of issue 9; the patch switches only its random policy to the torch
+draws of the planner's sampler, which the redesign made (same distribution C, another random stream).
 
 The hyperparameters are spelled out (the package defaults of issue 4: R=50, H=100, 3x256 SELU, N=50, K=5, 3 rounds,
 M=4), so that a change of the defaults does not change what is checked.
