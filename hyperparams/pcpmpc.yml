@@ -1,5 +1,6 @@
 # PCPMPC for the rl-zoo3 harness (python -m sb3_mbrl.train --algo pcpmpc --env ENV).
-# CPU-practical settings: the package defaults (R=50, H=100, 3x256 SELU net, N=50, K=5, 3 CEM rounds, M=4).
+# CPU-practical settings: the package defaults (R=5, H=30, 3x256 SELU net, N=50, K=5, 3 CEM rounds, M=4) for any env,
+# Swimmer's long plan (R=50, H=100: the package defaults until issue 9) and HalfCheetah's R=5, H=20 below.
 # The paper's settings are in pcpmpc-paper.yml.
 
 default:
