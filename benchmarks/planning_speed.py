@@ -83,7 +83,9 @@ def main() -> None:
                     _, elites = policy.plan(observations)
                     repeats = 20 if plan_range > 1 else 3
                     plan_s = best_time(lambda: policy.plan(observations, elites), repeats)
-                    plans = policy.planner.sampler.sample(n_envs, policy.planner.n_candidates, args.horizon, args.device)
+                    plans = policy.planner.sampler.sample(
+                        n_envs, policy.planner.n_candidates, args.horizon, args.device
+                    )
                     score_s = best_time(lambda: policy.score(observations, plans), repeats)
                     n_calls = -(-args.horizon // plan_range)
                     flops = n_calls * forward_flops(policy, n_envs * policy.planner.n_candidates)

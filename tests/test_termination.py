@@ -53,7 +53,9 @@ def test_env_whose_episodes_end_within_a_few_steps_trains_and_plans():
 
 def test_learned_model_scores_a_plan_that_terminates_early_below_one_that_does_not():
     env = gym.wrappers.TimeLimit(WalkToTheEdge(), max_episode_steps=60)
-    model = PCPMPC(env, seed=0, **{**TINY, "horizon": 30, "n_epochs": 20, "n_random_episodes": 30, "episodes_per_iteration": 10})
+    model = PCPMPC(
+        env, seed=0, **{**TINY, "horizon": 30, "n_epochs": 20, "n_random_episodes": 30, "episodes_per_iteration": 10}
+    )
     model.learn(total_timesteps=1500)
     assert model.predictor.learns_termination
     observation = th.zeros(1, 1)

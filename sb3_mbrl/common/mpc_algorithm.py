@@ -320,7 +320,9 @@ class MPCAlgorithm(BaseAlgorithm):
                 observations = th.as_tensor(
                     np.asarray(self._last_obs), dtype=self.policy.observation_dtype, device=self.device
                 ).reshape(self.n_envs, -1)
-                mask = None if self._plan_state is None else ~th.as_tensor(self._last_episode_starts, device=self.device)
+                mask = (
+                    None if self._plan_state is None else ~th.as_tensor(self._last_episode_starts, device=self.device)
+                )
                 # the warm start stays on the device from one step to the next
                 actions, self._plan_state = self.policy.plan(observations, self._plan_state, mask)
                 planning_seconds += time.perf_counter() - start

@@ -7,6 +7,7 @@ by one timestep. The random policy of Algorithm 1 draws from the same sampler.
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+
 import torch as th
 
 from sb3_mbrl.common.checks import check_float, check_int, lookup_class
@@ -141,7 +142,9 @@ class CEMPlanner(Planner):
     ):
         check_int("n_candidates", n_candidates)
         check_int("n_elites", n_elites, maximum=n_candidates, maximum_name="n_candidates")
-        super().__init__(horizon, act_dim, CorrelatedActionSampler(act_dim, check_float("candidate_std", candidate_std)))
+        super().__init__(
+            horizon, act_dim, CorrelatedActionSampler(act_dim, check_float("candidate_std", candidate_std))
+        )
         self.n_candidates = n_candidates
         self.n_elites = n_elites
         self.n_iterations = check_int("cem_iterations", n_iterations)

@@ -292,4 +292,6 @@ class MujocoPredictor(Predictor):
         """:return: final physics states ``(batch, 1, n_physics)`` and returns ``(batch, 1)``, float64"""
         actions = scale_action(plans, self.action_low, self.action_high).cpu().numpy()
         final, returns = self.simulator.rollout(states.cpu().numpy(), actions)
-        return Rollout(th.as_tensor(final, device=plans.device)[:, None], th.as_tensor(returns, device=plans.device)[:, None])
+        return Rollout(
+            th.as_tensor(final, device=plans.device)[:, None], th.as_tensor(returns, device=plans.device)[:, None]
+        )
