@@ -9,7 +9,8 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
 
 from sb3_mbrl import PCPMPC
-from tests.conftest import TINY, short_swimmer
+from sb3_mbrl.common.predictors import Predictor, Rollout
+from tests.conftest import TINY, WalkToTheEdge, short_swimmer
 
 
 def test_constructor_forms(swimmer):
@@ -121,3 +122,32 @@ def test_save_load_reproduces_actions_exactly(tmp_path):
     resumed.learn(total_timesteps=200, reset_num_timesteps=False)
     assert resumed.num_timesteps == model.num_timesteps + 200
     assert resumed.replay_buffer.n_episodes_added > before
+
+
+class ExactWalkPredictor(Predictor):
+    """The exact model of ``WalkToTheEdge`` without its edge, as two particles 0.01 either side of the truth."""
+
+    learns = False
+    own_x_index = 0
+
+    def __init__(self, obs_dim: int, act_dim: int):
+        super().__init__()
+
+    def rollout(self, states, plans):
+        final = states + 0.1 * plans.sum(dim=1)  # (batch, 1)
+        particles = final[:, None] + th.tensor([-0.01, 0.01])[None, :, None]
+        return Rollout(particles, th.ones(len(states), 2) * plans.shape[1])
+
+
+def test_a_predictor_class_plugs_in_without_a_registry_entry():
+    env = gym.wrappers.TimeLimit(WalkToTheEdge(edge=100.0), max_episode_steps=20)
+    model = PCPMPC(env, predictor=ExactWalkPredictor, objective="x_progress", seed=0, **{**TINY, "horizon": 5})
+    assert isinstance(model.predictor, ExactWalkPredictor) and model.predictor_class is ExactWalkPredictor
+    observation = th.zeros(1, 1)
+    plans = th.stack([th.full((5, 1), 1.0), th.full((5, 1), -1.0)])[None]
+    # the objective averages the particles: x travelled, +0.5 and -0.5
+    np.testing.assert_allclose(model.policy.score(observation, plans).numpy(), [[0.5, -0.5]], atol=1e-6)
+    actions, _ = model.predict(np.zeros((1, 1)), deterministic=True)
+    assert actions[0, 0] > 0.5  # walks right, where x grows
+    model.learn(total_timesteps=40)  # nothing to fit: planner episodes only
+    assert model.replay_buffer.n_transitions == 40
