@@ -6,12 +6,14 @@ budget or 20 episodes (whichever is larger), seed 0, then evaluated (determinist
     python benchmarks/defaults.py --envs Pendulum-v1 Hopper-v5     # a subset (run two such processes side by side)
     python benchmarks/defaults.py --report                         # CSV + PNG from the finished cells
 
-Each env is one cell (``--out``/cells/ENV.json), written when it finishes; a rerun skips finished cells. The target:
+Each env is one cell (``--out``/cells/ENV.json), written when it finishes; a rerun skips finished cells, and
+processes sharing one ``--out`` skip the cells another one is running (``ENV.running`` holds its pid). The target:
 the evaluation return above the random policy's mean plus three of its stds.
 """
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -87,6 +89,14 @@ def report(out: Path) -> None:
     print(table.to_string(index=False))
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", nargs="+", default=ENVS)
@@ -101,11 +111,14 @@ def main(argv: list[str] | None = None) -> None:
     if not args.report:
         for env_id in args.envs:
             cell = args.out / "cells" / f"{env_id}.json"
-            if cell.exists():
-                print(f"{env_id}: finished before, skipped")
+            running = cell.with_suffix(".running")
+            if cell.exists() or (running.exists() and _alive(int(running.read_text()))):
+                print(f"{env_id}: finished or running in another process, skipped")
                 continue
+            running.write_text(str(os.getpid()))
             result = run_cell(env_id, args.seed, args.eval_episodes, args.random_episodes)
             write_atomic(cell, json.dumps(result, indent=1))
+            running.unlink()
             print(json.dumps(result))
     report(args.out)
 
