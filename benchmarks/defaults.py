@@ -77,11 +77,15 @@ def report(out: Path) -> None:
     x = np.arange(len(table))
     # returns in units of the random policy's spread: (return - random mean) / random std
     spread = table["random_std"].clip(lower=1e-9)
-    ax.bar(x, (table["eval_mean"] - table["random_mean"]) / spread, color="C0", label="PCPMPC defaults")
+    margins = (table["eval_mean"] - table["random_mean"]) / spread
+    bars = ax.bar(x, margins, color="C0", label="PCPMPC defaults")
+    ax.bar_label(
+        bars, [f"{m:.1f}\n(random {r:.1f})" for m, r in zip(table["eval_mean"], table["random_mean"])], fontsize=8
+    )
     ax.axhline(3, color="k", ls="--", lw=1, label="target: random mean + 3 std")
     ax.set_xticks(x, table["env"], rotation=20, ha="right")
     ax.set_ylabel("(eval return - random mean) / random std")
-    ax.set_yscale("symlog")
+    ax.set_ylim(top=margins.max() * 1.2)
     ax.set_title(f"PCPMPC(env_id) with the defaults, seed 0, {int(table['total_timesteps'].min()):,}+ env steps")
     ax.legend()
     fig.tight_layout()
