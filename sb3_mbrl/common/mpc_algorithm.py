@@ -90,12 +90,12 @@ class MPCAlgorithm(BaseAlgorithm):
             policy, env = "MlpPolicy", policy
         self.predictor_class = resolve_predictor(predictor)
         self.planner_class = resolve_planner(planner)
-        objective_type = resolve_objective(objective)
-        if objective_type.needs_x_index and self.predictor_class.own_x_index is None:
-            if isinstance(x_index, bool) or not isinstance(x_index, (int, np.integer)):
-                raise ValueError(
-                    f"objective={objective!r} needs x_index, the int index of x in the observation, got {x_index!r}"
-                )
+        # x_progress with a predictor that does not know where x is needs the user's index of x in the observation
+        needs_user_x_index = resolve_objective(objective).needs_x_index and self.predictor_class.own_x_index is None
+        if needs_user_x_index and (isinstance(x_index, bool) or not isinstance(x_index, (int, np.integer))):
+            raise ValueError(
+                f"objective={objective!r} needs x_index, the int index of x in the observation, got {x_index!r}"
+            )
         check_float("planning_action_noise", planning_action_noise)
         if not callable(learning_rate):
             check_float("learning_rate", learning_rate)
@@ -109,12 +109,10 @@ class MPCAlgorithm(BaseAlgorithm):
             env = self.predictor_class.prepare_env(_make_env(env))
             _check_env(env, buffer_size)
             _check_spaces(type(self).__name__, env.observation_space, env.action_space)
-            if objective_type.needs_x_index and self.predictor_class.own_x_index is None:
-                if not 0 <= x_index < env.observation_space.shape[0]:
-                    raise ValueError(
-                        f"x_index must be in [0, {env.observation_space.shape[0]}) for this observation space, "
-                        f"got {x_index}"
-                    )
+            if needs_user_x_index and not 0 <= x_index < env.observation_space.shape[0]:
+                raise ValueError(
+                    f"x_index must be in [0, {env.observation_space.shape[0]}) for this observation space, got {x_index}"
+                )
 
         super().__init__(
             policy=policy,

@@ -180,7 +180,9 @@ class PlanConditionalPredictor(Predictor):
         with th.random.fork_rng(devices=[]):
             th.manual_seed(th.initial_seed() + 1)
             self.termination_head = nn.Linear(self.net_arch[-1] if self.net_arch else input_dim, 1)
-        self.register_buffer("termination_seen", th.zeros((), dtype=th.bool))
+        # whether D held a terminated episode at the last fit: a Python bool, so that planning never waits on the
+        # device to read it, saved with the state dict as the module's extra state
+        self.learns_termination = False
         self.obs_normalizer = Normalizer(obs_dim)
         self.target_normalizer = Normalizer(self.output_dim)
 
@@ -192,9 +194,11 @@ class PlanConditionalPredictor(Predictor):
             lengths.append(self.horizon % self.plan_range)
         return lengths
 
-    @property
-    def learns_termination(self) -> bool:
-        return bool(self.termination_seen)
+    def get_extra_state(self) -> th.Tensor:
+        return th.tensor(self.learns_termination)
+
+    def set_extra_state(self, state: th.Tensor) -> None:
+        self.learns_termination = bool(state)
 
     # ------------------------------------------------------------------ the model
     def forward_normalized(
@@ -299,7 +303,7 @@ class PlanConditionalPredictor(Predictor):
         states, _, _, next_states, reward_sums, _ = self._windows(
             buffer, min(self.n_training_samples(buffer), 20_000), rng, validation=False
         )
-        self.termination_seen.fill_(buffer.has_terminations)
+        self.learns_termination = buffer.has_terminations
         device = self._device()
         self.obs_normalizer.fit(th.as_tensor(buffer.states(), device=device, dtype=th.float32))
         self.target_normalizer.fit(self._raw_targets(states, next_states, reward_sums))

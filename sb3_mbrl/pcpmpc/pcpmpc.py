@@ -5,7 +5,6 @@ from typing import Any, ClassVar
 import torch as th
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_mbrl.common.checks import check_float, check_int
 from sb3_mbrl.common.mpc_algorithm import MPCAlgorithm
 from sb3_mbrl.common.planners import Planner
 from sb3_mbrl.common.predictors import Predictor
@@ -99,13 +98,13 @@ class PCPMPC(MPCAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        # the paper's names, checked here and handed on in _predictor_kwargs / _planner_kwargs, nowhere else
-        self.plan_range = check_int("plan_range", plan_range)
-        self.horizon = check_int("horizon", horizon)
-        self.n_candidates = check_int("n_candidates", n_candidates)
-        self.n_elites = check_int("n_elites", n_elites, maximum=n_candidates, maximum_name="n_candidates")
-        self.cem_iterations = check_int("cem_iterations", cem_iterations)
-        self.candidate_std = check_float("candidate_std", candidate_std)
+        # the paper's names, handed on in _predictor_kwargs / _planner_kwargs; the predictor and the planner check them
+        self.plan_range = plan_range
+        self.horizon = horizon
+        self.n_candidates = n_candidates
+        self.n_elites = n_elites
+        self.cem_iterations = cem_iterations
+        self.candidate_std = candidate_std
         self.predict_delta = predict_delta
         super().__init__(
             policy,
