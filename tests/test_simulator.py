@@ -12,7 +12,7 @@ from stable_baselines3.common.monitor import Monitor
 
 from sb3_mbrl import PCPMPC
 from sb3_mbrl.common.evaluation import UniformRandomPolicy
-from sb3_mbrl.common.simulator import MujocoSimulator, PhysicsStateObservation
+from sb3_mbrl.common.simulator import MujocoSimulator, PhysicsStateObservation, get_physics_state
 from sb3_mbrl.experiments import horizon_sweep
 
 GT_TINY = dict(
@@ -157,3 +157,42 @@ def test_x_progress_objective_is_the_root_x_displacement():
     plans = th.as_tensor(actions[None], dtype=th.float32)  # Swimmer's actions are in [-1, 1] already
     score = model.policy.score(th.as_tensor(start[None]), plans[None])  # the physics state is the observation's end
     np.testing.assert_allclose(score.numpy(), [[env_states[-1, 1] - start[1]]], atol=1e-6)  # state: time, then qpos
+
+
+def test_sweep_compares_planners_at_equal_budgets(tmp_path):
+    argv = ["--env", "Swimmer-v5", "--horizons", "4", "--episode-steps", "3", "--planner", "icem", "random_shooting"]
+    argv += ["--budgets", "40", "60", "--threads", "1", "--out", str(tmp_path), "--noise-beta", "1.5"]
+    cells = horizon_sweep.main(argv)
+    # each budget sets N to the largest that fits: iCEM N=13 scores 13 + 10 + 10 fresh (at least 2K), 2 kept x 3
+    # rounds and the mean plan: 40
+    budgets = sorted((cell["planner"], cell["evaluations_per_step"], cell["n_candidates"]) for cell in cells)
+    assert budgets == [("icem", 40, 13), ("icem", 60, 22), ("random_shooting", 40, 40), ("random_shooting", 60, 60)]
+    assert {cell["planner_settings"].get("noise_beta") for cell in cells} == {1.5, None}
+    header = (tmp_path / "Swimmer-v5.csv").read_text().splitlines()[0].split(",")
+    assert "planner" in header and "evaluations_per_step" in header
+    assert (tmp_path / "Swimmer-v5_budget.png").exists()
+    assert horizon_sweep.main(argv) == cells  # all four reused
+    with pytest.raises(SystemExit, match="icem with K=5 and 3 rounds scores at least 37 plans per step"):
+        horizon_sweep.main(argv[:-7] + ["--budgets", "24", "--out", str(tmp_path)])
+
+
+def test_flip_penalty_counts_the_steps_turned_over():
+    simulator = MujocoSimulator("HalfCheetah-v5", n_threads=1)
+    penalised = MujocoSimulator("HalfCheetah-v5", n_threads=1, flip_penalty=10.0)
+    env = gym.make("HalfCheetah-v5")
+    env.reset(seed=0)
+    upright = get_physics_state(env.unwrapped.model, env.unwrapped.data)
+    upside_down = upright.copy()
+    upside_down[1 + 2] = np.pi  # root pitch: on its back
+    states = np.stack([upright, upside_down])
+    actions = np.zeros((2, 6, 6))
+    _, plain = simulator.rollout(states, actions)
+    _, returns = penalised.rollout(states, actions)
+    physics, _, _ = simulator.simulate(states, actions)
+    flipped = (np.abs(physics[..., 3]) > np.pi / 2).sum(axis=1)
+    assert flipped.tolist() == [0, 6]
+    np.testing.assert_allclose(returns, plain - 10.0 * flipped)
+    with pytest.raises(ValueError, match="flip_penalty needs an env whose qpos\\[2\\] is the root's pitch"):
+        MujocoSimulator("Swimmer-v5", n_threads=1, flip_penalty=1.0)
+    for sim in (simulator, penalised):
+        sim.close()

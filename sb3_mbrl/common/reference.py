@@ -16,6 +16,10 @@ PAPER_HORIZON_RETURNS: dict[str, dict[int, float]] = {
     "Swimmer": {10: 33.0, 50: 112.0, 100: 144.0, 150: 165.0, 200: 155.0},
     "HalfCheetah": {20: 4930.0, 30: 8720.0, 40: 10360.0, 50: 3700.0, 100: 1960.0},
 }
+# env family -> {planner with the exact model: return}, paper section 4 / reference-results
+PAPER_PLANNER_CEILINGS: dict[str, dict[str, float]] = {
+    "Swimmer": {"ground truth + CEM N=500 (paper)": 193.0},
+}
 ZOO_RETURNS: dict[str, dict[str, float]] = {
     "PPO (rl-zoo, 1M steps)": {"Swimmer": 281.6, "HalfCheetah": 5819.0},
     "SAC (rl-zoo, 1M steps)": {"Swimmer": 345.6, "HalfCheetah": 9536.0},

@@ -19,6 +19,7 @@ from mujoco import rollout as mj_rollout
 from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_mbrl.common.checks import check_float
 from sb3_mbrl.common.predictors import Predictor, Rollout, scale_action
 
 # what mj_getState/mj_setState read and write: time, qpos, qvel, act, history, mocap, userdata, plugins
@@ -93,6 +94,11 @@ class PhysicsStateObservation(gym.ObservationWrapper):
 StateReward = Callable[[MujocoEnv, np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
+# envs whose root has a hinge about y (pitch) at qpos[ROOT_PITCH_QPOS]: past pi/2 the body has turned over
+PITCH_ROOT_ENVS = ("HalfCheetahEnv", "HopperEnv", "Walker2dEnv")
+ROOT_PITCH_QPOS = 2
+
+
 def _forward_minus_control(env, qpos_before, qpos_after, actions) -> np.ndarray:
     # forward_reward_weight * dx/dt - ctrl_cost_weight * |a|^2, as Swimmer/HalfCheetah/Hopper/Walker2d-v5 step()
     x_velocity = (qpos_after[..., 0] - qpos_before[..., 0]) / env.dt
@@ -148,6 +154,8 @@ class MujocoSimulator:
     :param env_kwargs: keyword arguments it was made with
     :param n_threads: rollout threads (None: every core this process may use)
     :param replay: force the slow path (``env.step`` replay), for checks and speed comparisons
+    :param flip_penalty: subtracted from ``rollout``'s return for every step with the root pitch (qpos[2]) beyond
+        pi/2, i.e. turned over (HalfCheetah, Hopper, Walker2d only); 0: the env's reward alone
     """
 
     def __init__(
@@ -156,8 +164,15 @@ class MujocoSimulator:
         env_kwargs: dict[str, Any] | None = None,
         n_threads: int | None = None,
         replay: bool = False,
+        flip_penalty: float = 0.0,
     ):
         self.env = mujoco_env(gym.make(env_id, **(env_kwargs or {})), "env")
+        self.flip_penalty = check_float("flip_penalty", flip_penalty)
+        if self.flip_penalty and type(self.env).__name__ not in PITCH_ROOT_ENVS:
+            raise ValueError(
+                f"flip_penalty needs an env whose qpos[2] is the root's pitch ({', '.join(PITCH_ROOT_ENVS)}), "
+                f"got {env_id}"
+            )
         self.model = self.env.model
         self.frame_skip = int(self.env.frame_skip)
         self.state_size = physics_state_size(self.model)
@@ -170,7 +185,7 @@ class MujocoSimulator:
 
     def close(self) -> None:
         """Stop the rollout threads."""
-        if self._pool is not None:
+        if getattr(self, "_pool", None) is not None:  # not there when __init__ failed
             self._pool.close()
             self._pool = None
 
@@ -206,6 +221,8 @@ class MujocoSimulator:
         :return: ``(batch, n_physics)`` and ``(batch,)``
         """
         physics, rewards, terminated = self.simulate(states, actions)
+        if self.flip_penalty:
+            rewards = rewards - self.flip_penalty * (np.abs(physics[..., 1 + ROOT_PITCH_QPOS]) > np.pi / 2)
         last_step = np.isfinite(physics[:, :, 1]).sum(axis=1) - 1  # the slow path stops at a termination
         # a step counts while no earlier step has terminated
         alive = np.concatenate([np.ones_like(terminated[:, :1]), ~terminated[:, :-1]], axis=1).cumprod(axis=1)
@@ -254,18 +271,28 @@ class MujocoPredictor(Predictor):
     :param act_dim: size of an action
     :param simulator_env: ``{"id": env id, "kwargs": make kwargs}`` of the simulated env
     :param n_threads: rollout threads (None: every core this process may use)
+    :param flip_penalty: planning only: subtracted per step turned over (``MujocoSimulator``); 0: the env's reward
     """
 
     learns: ClassVar[bool] = False
     own_x_index: ClassVar[int | None] = 1
     observation_dtype: ClassVar[th.dtype] = th.float64
 
-    def __init__(self, obs_dim: int, act_dim: int, simulator_env: dict[str, Any] | None = None, n_threads=None):
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        simulator_env: dict[str, Any] | None = None,
+        n_threads: int | None = None,
+        flip_penalty: float = 0.0,
+    ):
         super().__init__()
         if simulator_env is None:
             raise ValueError("predictor='mujoco' needs simulator_env, the id and kwargs of the simulated env")
         self.simulator_env = simulator_env
-        self.simulator = MujocoSimulator(simulator_env["id"], simulator_env["kwargs"], n_threads)
+        self.simulator = MujocoSimulator(
+            simulator_env["id"], simulator_env["kwargs"], n_threads, flip_penalty=flip_penalty
+        )
         space = self.simulator.env.action_space
         self.register_buffer("action_low", th.as_tensor(space.low, dtype=th.float32).reshape(-1))
         self.register_buffer("action_high", th.as_tensor(space.high, dtype=th.float32).reshape(-1))

@@ -4,9 +4,11 @@ Return of ground-truth MPC against the planning horizon (paper 3.2, Fig. 4; Appe
     python -m sb3_mbrl.experiments.horizon_sweep --env Swimmer-v5 --horizons 10 50 100 150 200
     python -m sb3_mbrl.experiments.horizon_sweep --env HalfCheetah-v5 --horizons 10 20 30 40 50 100
     python -m sb3_mbrl.experiments.horizon_sweep --all-envs --horizons 5 20 50 --episode-steps 100
+    python -m sb3_mbrl.experiments.horizon_sweep --env Swimmer-v5 --horizons 100 --planner icem --budgets 150 600
 
-Each (env, horizon, seed) cell is one episode of ``PCPMPC(env, predictor="mujoco")`` scored with the env's original
-reward. A finished cell is written to ``<out>/cells/`` as soon as it ends (atomically) and skipped on rerun, so an
+Each (env, horizon, budget, seed) cell is one episode of ``PCPMPC(env, predictor="mujoco", planner=...)`` scored with
+the env's original reward. ``--budgets`` are model evaluations (plans scored) per timestep: each sets the planner's N
+to the largest whose budget fits (CEM: N x rounds; iCEM: its shrinking populations, kept elites and mean plan). A finished cell is written to ``<out>/cells/`` as soon as it ends (atomically) and skipped on rerun, so an
 interrupted sweep loses only the cell in progress; several processes may share one ``--out`` (each skips the cells
 the others finished). After every cell the CSV and PNG are rewritten from all cells.
 """
@@ -24,14 +26,17 @@ from tqdm.auto import tqdm
 
 from sb3_mbrl import PCPMPC
 from sb3_mbrl.common.files import save_figure_atomic, write_atomic
-from sb3_mbrl.common.reference import PAPER_HORIZON_RETURNS, env_family
+from sb3_mbrl.common.planners import PLANNERS, resolve_planner
+from sb3_mbrl.common.reference import PAPER_HORIZON_RETURNS, PAPER_PLANNER_CEILINGS, env_family
 from sb3_mbrl.common.simulator import PhysicsStateObservation
 
 CSV_FIELDS = [
     "env",
+    "planner",
     "horizon",
     "seed",
     "episode_steps",
+    "evaluations_per_step",
     "n_candidates",
     "n_elites",
     "cem_iterations",
@@ -39,6 +44,8 @@ CSV_FIELDS = [
     "objective",
     "planning_action_noise",
     "warm_start",
+    "flip_penalty",
+    "planner_settings",
     "return",
     "steps",
     "terminated",
@@ -57,15 +64,75 @@ def mujoco_v5_envs() -> list[str]:
     )
 
 
+# the settings of each planner that its cells record, with the sweep's command-line defaults
+PLANNER_SETTINGS: dict[str, dict[str, Any]] = {
+    "cem": {},
+    "icem": {
+        "noise_beta": 2.0,
+        "population_decay": 1.25,
+        "keep_elites_fraction": 0.3,
+        "momentum": 0.1,
+        "init_std": 0.5,
+    },
+    "random_shooting": {"candidate_distribution": "uniform"},
+}
+# planners that take K and rounds
+ELITE_PLANNERS = ("cem", "icem")
+# short tags of the planner settings in cell names
+SETTING_TAGS = {"noise_beta": "b", "population_decay": "g", "keep_elites_fraction": "xi", "momentum": "a",
+                "init_std": "s", "candidate_distribution": ""}
+
+
 def cell_name(config: dict[str, Any]) -> str:
-    """File name of a cell: every setting that changes its result (the defaults of C and the warm start left out)."""
+    """File name of a cell: every setting that changes its result (the defaults of C and the warm start left out;
+    a CEM cell keeps the name it had before other planners existed)."""
     std = "" if config["candidate_std"] == 0.2 else f"_std{config['candidate_std']:g}"
     cold = "" if config["warm_start"] else "_cold"
-    return (
-        f"{config['env']}_H{config['horizon']}_N{config['n_candidates']}_K{config['n_elites']}"
-        f"_I{config['cem_iterations']}{std}_{config['objective']}_noise{config['planning_action_noise']:g}"
-        f"_T{config['episode_steps']}{cold}_seed{config['seed']}.json"
+    flip = f"_flip{config['flip_penalty']:g}" if config["flip_penalty"] else ""
+    planner = config["planner"]
+    elites = f"_K{config['n_elites']}_I{config['cem_iterations']}" if planner in ELITE_PLANNERS else ""
+    own = "".join(
+        f"_{SETTING_TAGS[key]}{value:g}" if isinstance(value, float) else f"_{value}"
+        for key, value in config["planner_settings"].items()
     )
+    prefix = "" if planner == "cem" else f"{planner}{own}_"
+    return (
+        f"{config['env']}_H{config['horizon']}_{prefix}N{config['n_candidates']}{elites}"
+        f"{std}_{config['objective']}_noise{config['planning_action_noise']:g}"
+        f"_T{config['episode_steps']}{cold}{flip}_seed{config['seed']}.json"
+    )
+
+
+def planner_kwargs(config: dict[str, Any]) -> dict[str, Any]:
+    """The PCPMPC arguments of a cell's planner."""
+    kwargs = {"planner": config["planner"], "n_candidates": config["n_candidates"]}
+    if config["planner"] in ELITE_PLANNERS:
+        kwargs.update(n_elites=config["n_elites"], cem_iterations=config["cem_iterations"])
+    return kwargs
+
+
+def evaluations_per_step(config: dict[str, Any]) -> int:
+    """Model evaluations per timestep of a cell's planner (its budget)."""
+    kwargs = planner_kwargs(config)
+    planner_class = resolve_planner(kwargs.pop("planner"))
+    names = {"cem_iterations": "n_iterations"}
+    kwargs = {names.get(key, key): value for key, value in kwargs.items()}
+    return planner_class(horizon=1, act_dim=1, **kwargs, **config["planner_settings"]).evaluations_per_step
+
+
+def candidates_for_budget(config: dict[str, Any], budget: int) -> int:
+    """The largest N whose planner scores at most ``budget`` plans per timestep (at least 2K, or 1)."""
+    smallest = 2 * config["n_elites"] if config["planner"] in ELITE_PLANNERS else 1
+    n_candidates = smallest
+    if evaluations_per_step({**config, "n_candidates": n_candidates}) > budget:
+        least = evaluations_per_step({**config, "n_candidates": n_candidates})
+        raise ValueError(
+            f"--budgets {budget}: {config['planner']} with K={config['n_elites']} and {config['cem_iterations']} "
+            f"rounds scores at least {least} plans per step (N = 2K = {smallest}); give a budget >= {least}"
+        )
+    while evaluations_per_step({**config, "n_candidates": n_candidates + 1}) <= budget:
+        n_candidates += 1
+    return n_candidates
 
 
 def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None = None) -> dict[str, Any]:
@@ -78,14 +145,15 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
         env,
         predictor="mujoco",
         horizon=config["horizon"],
-        n_candidates=config["n_candidates"],
-        n_elites=config["n_elites"],
-        cem_iterations=config["cem_iterations"],
         candidate_std=config["candidate_std"],
         objective=config["objective"],
         planning_action_noise=config["planning_action_noise"],
-        policy_kwargs={"predictor_kwargs": {"n_threads": threads}},
+        policy_kwargs={
+            "predictor_kwargs": {"n_threads": threads, "flip_penalty": config["flip_penalty"]},
+            "planner_kwargs": config["planner_settings"],
+        },
         seed=config["seed"],
+        **planner_kwargs(config),
     )
     vec_env = model.get_env()
     vec_env.seed(config["seed"])
@@ -122,61 +190,97 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
 
 
 # options added after cells were first written: an older cell ran with the default
-CELL_DEFAULTS = {"candidate_std": 0.2, "warm_start": True}
+CELL_DEFAULTS = {
+    "candidate_std": 0.2, "warm_start": True, "planner": "cem", "planner_settings": {}, "flip_penalty": 0.0
+}
 
 
 def load_cells(cell_dir: Path) -> list[dict[str, Any]]:
-    return [{**CELL_DEFAULTS, **json.loads(path.read_text())} for path in sorted(cell_dir.glob("*.json"))]
+    cells = [{**CELL_DEFAULTS, **json.loads(path.read_text())} for path in sorted(cell_dir.glob("*.json"))]
+    for cell in cells:
+        cell.setdefault("evaluations_per_step", evaluations_per_step(cell))
+    return cells
 
 
 def write_csv(cells: list[dict[str, Any]], path: Path) -> None:
-    rows = sorted(cells, key=lambda cell: (cell["env"], cell["horizon"], cell["seed"]))
+    rows = sorted(
+        cells, key=lambda cell: (cell["env"], cell["planner"], cell["horizon"], cell["evaluations_per_step"], cell["seed"])
+    )
+
+    def text(value: Any) -> str:
+        if isinstance(value, dict):  # the planner's settings, in one CSV field
+            return " ".join(f"{key}={item}" for key, item in value.items())
+        return str(value)
+
     lines = [",".join(CSV_FIELDS)]
-    lines += [",".join(str(row[field]) for field in CSV_FIELDS) for row in rows]
+    lines += [",".join(text(row[field]) for field in CSV_FIELDS) for row in rows]
     write_atomic(path, "\n".join(lines) + "\n")
 
 
-def summarize(cells: list[dict[str, Any]]) -> dict[str, dict[int, tuple[float, float, float]]]:
-    """env -> horizon -> (mean, min, max) of the return over seeds."""
-    table: dict[str, dict[int, list[float]]] = {}
+def series_label(cell: dict[str, Any], by: str) -> str:
+    """What a line of the figure holds fixed: the planner and, ``by`` horizon, its budget; ``by`` budget, H."""
+    fixed = f"{cell['evaluations_per_step']} evals/step" if by == "horizon" else f"H={cell['horizon']}"
+    return f"{cell['planner']}, {fixed}"
+
+
+def summarize(
+    cells: list[dict[str, Any]], by: str = "horizon"
+) -> dict[str, dict[str, dict[int, tuple[float, float, float]]]]:
+    """env -> line (planner and budget, or planner and H) -> horizon (or budget) -> (mean, min, max) over seeds."""
+    x_field = "horizon" if by == "horizon" else "evaluations_per_step"
+    table: dict[str, dict[str, dict[int, list[float]]]] = {}
     for cell in cells:
-        table.setdefault(cell["env"], {}).setdefault(cell["horizon"], []).append(cell["return"])
+        line = table.setdefault(cell["env"], {}).setdefault(series_label(cell, by), {})
+        line.setdefault(cell[x_field], []).append(cell["return"])
     return {
-        env: {h: (float(np.mean(r)), float(np.min(r)), float(np.max(r))) for h, r in sorted(by_h.items())}
-        for env, by_h in sorted(table.items())
+        env: {
+            label: {x: (float(np.mean(r)), float(np.min(r)), float(np.max(r))) for x, r in sorted(by_x.items())}
+            for label, by_x in sorted(lines.items())
+        }
+        for env, lines in sorted(table.items())
     }
 
 
-def plot(cells: list[dict[str, Any]], path: Path, title: str) -> None:
-    """Return against horizon per env (Fig. 4 / Fig. 8), the paper's values dashed (for 1000-step episodes); with
-    several envs the histogram of best horizons (Fig. 9, ties to the shorter horizon) as the last panel."""
+def plot(cells: list[dict[str, Any]], path: Path, title: str, by: str = "horizon") -> None:
+    """Return against horizon per env (Fig. 4 / Fig. 8; ``by="budget"``: against model evaluations per step, log x),
+    one line per planner and budget (or H), the range over seeds shaded; the paper's values dashed (for 1000-step
+    episodes); by horizon and with several envs the histogram of best horizons (Fig. 9, ties to the shorter) last."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    summary = summarize(cells)
-    n_panels = len(summary) + (len(summary) > 1)
+    summary = summarize(cells, by)
+    histogram = by == "horizon" and len(summary) > 1
+    n_panels = len(summary) + histogram
     n_cols = min(n_panels, 4)
     n_rows = -(-n_panels // n_cols)
     fig, axes = plt.subplots(n_rows, n_cols, figsize=(max(4.2 * n_cols, 6.5), 3.4 * n_rows + 0.4), squeeze=False)
     axes = axes.ravel()
-    for ax, (env, by_horizon) in zip(axes, summary.items()):
-        horizons = np.array(list(by_horizon))
-        mean, low, high = (np.array(values) for values in zip(*by_horizon.values()))
-        ax.plot(horizons, mean, "o-", label="sb3_mbrl, ground truth")
-        ax.fill_between(horizons, low, high, alpha=0.25)
-        paper = PAPER_HORIZON_RETURNS.get(env_family(env))
+    for ax, (env, lines) in zip(axes, summary.items()):
+        for label, by_x in lines.items():
+            xs = np.array(list(by_x))
+            mean, low, high = (np.array(values) for values in zip(*by_x.values()))
+            ax.plot(xs, mean, "o-", label=label if len(lines) > 1 else "sb3_mbrl, ground truth")
+            ax.fill_between(xs, low, high, alpha=0.2)
         full_episodes = all(cell["episode_steps"] == 1000 for cell in cells if cell["env"] == env)
-        if paper and full_episodes:  # the paper's returns are over 1000 steps
-            ax.plot(list(paper), list(paper.values()), "s--", color="gray", label="paper Fig. 4")
-        ax.set(title=env, xlabel="planning horizon H", ylabel="episode return")
+        paper = PAPER_HORIZON_RETURNS.get(env_family(env))
+        if by == "horizon" and paper and full_episodes:  # the paper's returns are over 1000 steps
+            ax.plot(list(paper), list(paper.values()), "s--", color="gray", label="paper Fig. 4 (CEM, 150 evals/step)")
+        for name, value in PAPER_PLANNER_CEILINGS.get(env_family(env), {}).items() if full_episodes else ():
+            ax.axhline(value, color="gray", linestyle=":", label=name)
+        ax.set(title=env, ylabel="episode return")
+        if by == "horizon":
+            ax.set_xlabel("planning horizon H")
+        else:
+            ax.set_xscale("log")
+            ax.set_xlabel("model evaluations per step (plans scored)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    if len(summary) > 1:
+        ax.legend(fontsize=6)
+    if histogram:
         ax = axes[len(summary)]
-        best = [max(by_h, key=lambda h: by_h[h][0]) for by_h in summary.values()]
-        all_horizons = sorted({h for by_h in summary.values() for h in by_h})
+        best = [max(by_h, key=lambda h: by_h[h][0]) for lines in summary.values() for by_h in lines.values()]
+        all_horizons = sorted({h for lines in summary.values() for by_h in lines.values() for h in by_h})
         ax.bar([str(h) for h in all_horizons], [best.count(h) for h in all_horizons])
         ax.set(title="best horizon (Fig. 9)", xlabel="planning horizon H", ylabel="envs")
         ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
@@ -195,20 +299,44 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--horizons", type=int, nargs="+", default=[10, 50, 100, 150, 200])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--episode-steps", type=int, default=1000, help="episode length (the envs' limit: 1000)")
-    parser.add_argument("--n-candidates", type=int, default=50, help="N (paper 50)")
-    parser.add_argument("--n-elites", type=int, default=5, help="K (paper 5)")
-    parser.add_argument("--cem-iterations", type=int, default=3, help="CEM rounds (paper 3)")
+    parser.add_argument(
+        "--planner", choices=sorted(PLANNERS), nargs="+", default=["cem"], help="the optimisers (paper: cem)"
+    )
+    parser.add_argument("--n-candidates", type=int, default=50, help="N (paper 50), unless --budgets sets it")
+    parser.add_argument(
+        "--budgets", type=int, nargs="+", default=None,
+        help="model evaluations per step, one sweep each: N is the largest that fits (paper: 150 = 50 x 3 rounds)",
+    )
+    parser.add_argument("--n-elites", type=int, default=5, help="K (paper 5; cem and icem)")
+    parser.add_argument("--cem-iterations", type=int, default=3, help="CEM rounds (paper 3; cem and icem)")
+    icem = PLANNER_SETTINGS["icem"]
+    parser.add_argument("--noise-beta", type=float, default=icem["noise_beta"], help="icem: colored-noise exponent")
+    parser.add_argument("--population-decay", type=float, default=icem["population_decay"], help="icem: gamma")
+    parser.add_argument("--keep-elites-fraction", type=float, default=icem["keep_elites_fraction"], help="icem: xi")
+    parser.add_argument("--momentum", type=float, default=icem["momentum"], help="icem: alpha")
+    parser.add_argument("--init-std", type=float, default=icem["init_std"], help="icem: first iteration's std")
+    parser.add_argument(
+        "--candidate-distribution", choices=["uniform", "correlated"],
+        default=PLANNER_SETTINGS["random_shooting"]["candidate_distribution"],
+        help="random_shooting: i.i.d. uniform actions (Nagabandi et al.) or the paper's C",
+    )
     parser.add_argument("--candidate-std", type=float, default=0.2, help="step std of C (paper 0.2)")
     parser.add_argument("--objective", choices=["reward", "x_progress"], default="reward")
     parser.add_argument("--planning-action-noise", type=float, default=0.0, help="std of the handicap, [-1, 1] units")
     parser.add_argument("--no-warm-start", action="store_true", help="plan from scratch at every step")
+    parser.add_argument(
+        "--flip-penalty", type=float, default=0.0,
+        help="planning only: subtracted per step with the root pitch beyond pi/2 (HalfCheetah, Hopper, Walker2d)",
+    )
     parser.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
     parser.add_argument("--out", type=Path, default=Path("runs/horizon_sweep"), help="cells, CSV and PNG go here")
     parser.add_argument("--name", default=None, help="CSV/PNG file stem (default: from the envs)")
     args = parser.parse_args(argv)
-    for name in ("horizons", "seeds"):
-        if not getattr(args, name):
+    for name in ("horizons", "seeds", "budgets"):
+        if getattr(args, name) == []:
             parser.error(f"--{name} needs at least one value")
+    if args.budgets and min(args.budgets) < 1:
+        parser.error("--budgets must be >= 1")
     if min(args.horizons) < 1 or args.episode_steps < 1:
         parser.error("--horizons and --episode-steps must be >= 1")
     known = set(gym.registry)
@@ -224,24 +352,33 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     cell_dir = args.out / "cells"
     cell_dir.mkdir(parents=True, exist_ok=True)
     stem = args.name or ("all_envs" if args.all_envs else "_".join(env_ids))
-    configs = [
-        {
-            "env": env_id,
-            "horizon": horizon,
-            "seed": seed,
+    configs = []
+    for planner in args.planner:
+        base = {
+            "planner": planner,
             "episode_steps": args.episode_steps,
             "n_candidates": args.n_candidates,
-            "n_elites": args.n_elites,
-            "cem_iterations": args.cem_iterations,
+            "n_elites": args.n_elites if planner in ELITE_PLANNERS else None,
+            "cem_iterations": args.cem_iterations if planner in ELITE_PLANNERS else None,
             "candidate_std": args.candidate_std,
             "objective": args.objective,
             "planning_action_noise": args.planning_action_noise,
             "warm_start": not args.no_warm_start,
+            "flip_penalty": args.flip_penalty,
+            "planner_settings": {key: getattr(args, key) for key in PLANNER_SETTINGS[planner]},
         }
-        for env_id in env_ids
-        for horizon in args.horizons
-        for seed in args.seeds
-    ]
+        try:
+            candidates = [candidates_for_budget(base, budget) for budget in args.budgets] if args.budgets else [None]
+        except ValueError as error:
+            raise SystemExit(f"horizon_sweep: error: {error}") from None
+        for env_id in env_ids:
+            for horizon in args.horizons:
+                for n_candidates in candidates:
+                    for seed in args.seeds:
+                        config = {**base, "env": env_id, "horizon": horizon, "seed": seed}
+                        config["n_candidates"] = n_candidates or args.n_candidates
+                        config["evaluations_per_step"] = evaluations_per_step(config)
+                        configs.append(config)
     todo = [config for config in configs if not (cell_dir / cell_name(config)).exists()]
     print(f"{len(configs)} cells, {len(configs) - len(todo)} already done, {len(todo)} to run -> {cell_dir}")
     names = {cell_name(config) for config in configs}
@@ -256,14 +393,16 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
             write_atomic(cell_dir / cell_name(config), json.dumps(result, indent=1))
             cell_bar.update(1)
             tqdm.write(
-                f"{config['env']} H={config['horizon']} seed={config['seed']}: return {result['return']:.1f} "
+                f"{config['env']} {config['planner']} H={config['horizon']} N={config['n_candidates']} "
+                f"({config['evaluations_per_step']} evals/step) seed={config['seed']}: return {result['return']:.1f} "
                 f"in {result['steps']} steps, {result['planning_ms_per_step']:.0f} ms/step"
             )
             write_results(args, names, stem)
     cells = write_results(args, names, stem)
-    for env, by_horizon in summarize(cells).items():
-        row = ", ".join(f"H={h}: {mean:.1f}" for h, (mean, _, _) in by_horizon.items())
-        print(f"{env}: {row}")
+    for env, lines in summarize(cells).items():
+        for label, by_horizon in lines.items():
+            row = ", ".join(f"H={h}: {mean:.1f}" for h, (mean, _, _) in by_horizon.items())
+            print(f"{env} ({label}): {row}")
     return cells
 
 
@@ -272,15 +411,24 @@ def write_results(args: argparse.Namespace, names: set[str], stem: str) -> list[
     cells = [cell for cell in load_cells(args.out / "cells") if cell_name(cell) in names]
     write_csv(cells, args.out / f"{stem}.csv")
     plot(cells, args.out / f"{stem}.png", _title(args))
+    if args.budgets and len(args.budgets) > 1:
+        plot(cells, args.out / f"{stem}_budget.png", _title(args), by="budget")
     return cells
 
 
 def _title(args: argparse.Namespace) -> str:
+    if args.budgets:
+        size = f"{'/'.join(map(str, args.budgets))} evals/step"
+    else:
+        size = f"N={args.n_candidates}"
+    if set(args.planner) & set(ELITE_PLANNERS):
+        size += f", K={args.n_elites}, {args.cem_iterations} rounds"
+    own = ", ".join(f"{key} {getattr(args, key)}" for planner in args.planner for key in PLANNER_SETTINGS[planner])
     return (
-        f"ground-truth CEM-MPC: N={args.n_candidates}, K={args.n_elites}, {args.cem_iterations} rounds, "
-        f"C std {args.candidate_std:g}, "
+        f"ground-truth MPC, {'/'.join(args.planner)}: {size}{', ' + own if own else ''}, C std {args.candidate_std:g}, "
         f"objective={args.objective}, action noise {args.planning_action_noise:g}, "
         f"{'' if not args.no_warm_start else 'no warm start, '}"
+        f"{f'flip penalty {args.flip_penalty:g} (planning), ' if args.flip_penalty else ''}"
         f"{args.episode_steps}-step episodes, seeds {args.seeds}"
     )
 

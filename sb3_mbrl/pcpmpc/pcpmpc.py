@@ -1,5 +1,6 @@
 """PCPMPC: on-policy data aggregation with a plan-conditional predictor and CEM-MPC (paper Algorithm 1)."""
 
+import inspect
 from typing import Any, ClassVar
 
 import torch as th
@@ -33,17 +34,19 @@ class PCPMPC(MPCAlgorithm):
     :param env: env id, ``gym.Env`` or ``VecEnv`` (``n_envs >= 1``): 1-D Box observations, bounded Box actions
     :param plan_range: R, steps predicted by one application of f_R (paper: 50 Swimmer, 5 HalfCheetah; 1 = ACP)
     :param horizon: H, planning horizon in steps (paper: 100 Swimmer, 20 HalfCheetah)
-    :param n_candidates: N, plans per CEM round (paper 50)
-    :param n_elites: K, plans kept per round and warm-started at the next timestep (paper 5)
-    :param cem_iterations: CEM scoring rounds per timestep (paper 3)
-    :param candidate_std: step std of the correlated candidate distribution C (paper 0.2)
+    :param n_candidates: N, plans per CEM round (paper 50); iCEM's first population; random shooting's plans
+    :param n_elites: K, plans kept per round and warm-started at the next timestep (paper 5); not for random shooting
+    :param cem_iterations: CEM scoring rounds per timestep (paper 3); iCEM's iterations; not for random shooting
+    :param candidate_std: step std of the correlated candidate distribution C (paper 0.2), the random policy's too
     :param objective: ``"reward"``: maximise the predicted sum of env rewards over H (any env);
         ``"x_progress"``: the paper's sparse objective r^(s_{t+H}) = s~_{t+H}[x_index] - s_t[x_index]
     :param x_index: index of the x coordinate in the observation, for ``objective="x_progress"`` (MuJoCo locomotion
         envs need ``exclude_current_positions_from_observation=False``; then it is 0); the simulator uses qpos[0]
     :param predictor: the model, ``"pcp"`` (plan-conditional predictor) or ``"mujoco"`` (the simulator, exact), or a
         ``Predictor`` subclass
-    :param planner: the optimiser over plans, ``"cem"`` (the paper's), or a ``Planner`` subclass
+    :param planner: the optimiser over plans, ``"cem"`` (the paper's), ``"icem"`` (Pinneri et al. 2020),
+        ``"random_shooting"`` (Nagabandi et al. 2017), or a ``Planner`` subclass; settings of its own (iCEM's
+        ``noise_beta``...) go in ``policy_kwargs["planner_kwargs"]``
     :param planning_action_noise: std of Gaussian noise on the model's actions during planning only, in [-1, 1]
         units (the paper's handicap of the simulator on HalfCheetah, 3.2 footnote 3); 0: none
     :param episodes_per_iteration: M, planner episodes collected between two fits (paper 100)
@@ -137,13 +140,24 @@ class PCPMPC(MPCAlgorithm):
         return {"plan_range": self.plan_range, "horizon": self.horizon, "predict_delta": self.predict_delta}
 
     def _planner_kwargs(self) -> dict[str, Any]:
-        return {
-            "horizon": self.horizon,
-            "n_candidates": self.n_candidates,
-            "n_elites": self.n_elites,
-            "n_iterations": self.cem_iterations,
-            "candidate_std": self.candidate_std,
+        """The settings above that the planner takes; one it does not take must be left at its default."""
+        settings = {  # planner argument -> PCPMPC argument
+            "horizon": "horizon",
+            "n_candidates": "n_candidates",
+            "n_elites": "n_elites",
+            "n_iterations": "cem_iterations",
+            "candidate_std": "candidate_std",
         }
+        accepted = inspect.signature(self.planner_class).parameters
+        defaults = inspect.signature(PCPMPC.__init__).parameters
+        kwargs = {}
+        for planner_name, name in settings.items():
+            value = getattr(self, name)
+            if planner_name in accepted:
+                kwargs[planner_name] = value
+            elif value != defaults[name].default:
+                raise ValueError(f"{name}={value!r} is not a setting of planner {self.planner_class.__name__}")
+        return kwargs
 
     def train(self) -> None:
         """Fit f_R on the windows of D: theta <- argmin E_D ||f_R(s_t, a_t..a_{t+R-1}) - s_{t+R}||^2."""
