@@ -11,12 +11,12 @@ Planning cost of ground-truth MPC (``PCPMPC(env, predictor="mujoco")``), measure
 """
 
 import argparse
-import csv
 import time
 
 import gymnasium as gym
 import numpy as np
 import torch as th
+from common import write_rows
 
 from sb3_mbrl import PCPMPC
 from sb3_mbrl.common.simulator import MujocoSimulator
@@ -92,11 +92,7 @@ def main() -> None:
         )
         rows += [dict(env=env_id, horizon=args.table_horizon, path=p, ms_per_action=t) for p, t in timings.items()]
 
-    with open(args.out, "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    print(f"wrote {args.out}")
+    write_rows(args.out, rows)
 
 
 if __name__ == "__main__":

@@ -197,8 +197,13 @@ def test_planners_plan_and_learn_with_both_predictors(name):
     repeat, _ = model.predict(obs, state=state, episode_start=np.array([False, True]), deterministic=True)
     np.testing.assert_array_equal(again, repeat)
     simulated = PCPMPC(
-        PhysicsStateObservation(gym.make("Swimmer-v5", max_episode_steps=5)), predictor="mujoco", planner=name,
-        horizon=5, n_candidates=12, seed=0, policy_kwargs={"predictor_kwargs": {"n_threads": 1}},
+        PhysicsStateObservation(gym.make("Swimmer-v5", max_episode_steps=5)),
+        predictor="mujoco",
+        planner=name,
+        horizon=5,
+        n_candidates=12,
+        seed=0,
+        policy_kwargs={"predictor_kwargs": {"n_threads": 1}},
     )
     obs = simulated.get_env().reset()
     action, state = simulated.predict(obs, deterministic=True)

@@ -143,9 +143,13 @@ class Planner(ABC):
     def warm_start_shape(self, n_envs: int) -> tuple[int, ...]:
         """Shape of the warm start of ``n_envs`` envs."""
 
-    @abstractmethod
     def shift(self, warm_start: th.Tensor, generator: th.Generator | None = None) -> th.Tensor:
-        """The warm start of the next timestep from this one's (same shape)."""
+        """
+        The warm start of the next timestep from this one's (same shape): by default each plan loses its first action
+        and gains one more step of C, ``(..., horizon, act_dim)``.
+        """
+        last_step = self.sampler.continue_walk(warm_start[..., -1, :], 1, generator)
+        return th.cat([warm_start[..., 1:, :], last_step], dim=-2)
 
     @abstractmethod
     def optimize(
@@ -207,11 +211,6 @@ class CEMPlanner(Planner):
 
     def warm_start_shape(self, n_envs: int) -> tuple[int, ...]:
         return (n_envs, self.n_elites, self.horizon, self.act_dim)
-
-    def shift(self, warm_start: th.Tensor, generator: th.Generator | None = None) -> th.Tensor:
-        """Drop each plan's first action and append one more step of C, ``(..., horizon, act_dim)``."""
-        last_step = self.sampler.continue_walk(warm_start[..., -1, :], 1, generator)
-        return th.cat([warm_start[..., 1:, :], last_step], dim=-2)
 
     def optimize(
         self,
@@ -412,11 +411,6 @@ class RandomShootingPlanner(Planner):
 
     def warm_start_shape(self, n_envs: int) -> tuple[int, ...]:
         return (n_envs, 1, self.horizon, self.act_dim)
-
-    def shift(self, warm_start: th.Tensor, generator: th.Generator | None = None) -> th.Tensor:
-        """Drop the best plan's first action and append one more step of C, ``(..., horizon, act_dim)``."""
-        last_step = self.sampler.continue_walk(warm_start[..., -1, :], 1, generator)
-        return th.cat([warm_start[..., 1:, :], last_step], dim=-2)
 
     def optimize(
         self,

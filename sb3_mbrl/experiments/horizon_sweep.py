@@ -79,8 +79,14 @@ PLANNER_SETTINGS: dict[str, dict[str, Any]] = {
 # planners that take K and rounds
 ELITE_PLANNERS = ("cem", "icem")
 # short tags of the planner settings in cell names
-SETTING_TAGS = {"noise_beta": "b", "population_decay": "g", "keep_elites_fraction": "xi", "momentum": "a",
-                "init_std": "s", "candidate_distribution": ""}
+SETTING_TAGS = {
+    "noise_beta": "b",
+    "population_decay": "g",
+    "keep_elites_fraction": "xi",
+    "momentum": "a",
+    "init_std": "s",
+    "candidate_distribution": "",
+}
 
 
 def cell_name(config: dict[str, Any]) -> str:
@@ -191,7 +197,11 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
 
 # options added after cells were first written: an older cell ran with the default
 CELL_DEFAULTS = {
-    "candidate_std": 0.2, "warm_start": True, "planner": "cem", "planner_settings": {}, "flip_penalty": 0.0
+    "candidate_std": 0.2,
+    "warm_start": True,
+    "planner": "cem",
+    "planner_settings": {},
+    "flip_penalty": 0.0,
 }
 
 
@@ -204,7 +214,8 @@ def load_cells(cell_dir: Path) -> list[dict[str, Any]]:
 
 def write_csv(cells: list[dict[str, Any]], path: Path) -> None:
     rows = sorted(
-        cells, key=lambda cell: (cell["env"], cell["planner"], cell["horizon"], cell["evaluations_per_step"], cell["seed"])
+        cells,
+        key=lambda cell: (cell["env"], cell["planner"], cell["horizon"], cell["evaluations_per_step"], cell["seed"]),
     )
 
     def text(value: Any) -> str:
@@ -304,7 +315,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("--n-candidates", type=int, default=50, help="N (paper 50), unless --budgets sets it")
     parser.add_argument(
-        "--budgets", type=int, nargs="+", default=None,
+        "--budgets",
+        type=int,
+        nargs="+",
+        default=None,
         help="model evaluations per step, one sweep each: N is the largest that fits (paper: 150 = 50 x 3 rounds)",
     )
     parser.add_argument("--n-elites", type=int, default=5, help="K (paper 5; cem and icem)")
@@ -316,7 +330,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--momentum", type=float, default=icem["momentum"], help="icem: alpha")
     parser.add_argument("--init-std", type=float, default=icem["init_std"], help="icem: first iteration's std")
     parser.add_argument(
-        "--candidate-distribution", choices=["uniform", "correlated"],
+        "--candidate-distribution",
+        choices=["uniform", "correlated"],
         default=PLANNER_SETTINGS["random_shooting"]["candidate_distribution"],
         help="random_shooting: i.i.d. uniform actions (Nagabandi et al.) or the paper's C",
     )
@@ -325,7 +340,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--planning-action-noise", type=float, default=0.0, help="std of the handicap, [-1, 1] units")
     parser.add_argument("--no-warm-start", action="store_true", help="plan from scratch at every step")
     parser.add_argument(
-        "--flip-penalty", type=float, default=0.0,
+        "--flip-penalty",
+        type=float,
+        default=0.0,
         help="planning only: subtracted per step with the root pitch beyond pi/2 (HalfCheetah, Hopper, Walker2d)",
     )
     parser.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
