@@ -172,6 +172,7 @@ def test_sweep_compares_planners_at_equal_budgets(tmp_path):
     assert "planner" in header and "evaluations_per_step" in header
     assert (tmp_path / "Swimmer-v5_budget.png").exists()
     assert horizon_sweep.main(argv) == cells  # all four reused
+    assert horizon_sweep.main([*argv, "--seeds", "0", "1", "--report"]) == cells  # seed 1 not run
     with pytest.raises(SystemExit, match="icem with K=5 and 3 rounds scores at least 37 plans per step"):
         horizon_sweep.main(argv[:-7] + ["--budgets", "24", "--out", str(tmp_path)])
 

@@ -348,6 +348,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
     parser.add_argument("--out", type=Path, default=Path("runs/horizon_sweep"), help="cells, CSV and PNG go here")
     parser.add_argument("--name", default=None, help="CSV/PNG file stem (default: from the envs)")
+    parser.add_argument("--report", action="store_true", help="run nothing: CSV and PNG from the finished cells")
     args = parser.parse_args(argv)
     for name in ("horizons", "seeds", "budgets"):
         if getattr(args, name) == []:
@@ -398,6 +399,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                         configs.append(config)
     todo = [config for config in configs if not (cell_dir / cell_name(config)).exists()]
     print(f"{len(configs)} cells, {len(configs) - len(todo)} already done, {len(todo)} to run -> {cell_dir}")
+    if args.report:  # the finished cells only
+        todo = []
     names = {cell_name(config) for config in configs}
     with tqdm(total=len(todo), desc="cells", position=0, mininterval=5) as cell_bar:
         for config in todo:
