@@ -120,8 +120,20 @@ def run_seed(args, hyperparams: dict, seed: int, run_dir: Path) -> list[dict]:
     return read_rows(csv_path)
 
 
-def plot(rows: list[dict], env_id: str, title: str, png: Path, random_return: float | None) -> None:
+def plot(
+    rows: list[dict],
+    env_id: str,
+    title: str,
+    png: Path,
+    random_return: float | None,
+    baselines: dict[str, list[dict]] | None = None,
+) -> None:
+    """The curve (mean and min-max over seeds), earlier runs' curves (label -> rows) dashed, reference lines."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label, baseline_rows in (baselines or {}).items():
+        steps = sorted({int(row["timesteps"]) for row in baseline_rows})
+        means = [np.mean([float(r["eval_mean"]) for r in baseline_rows if int(r["timesteps"]) == s]) for s in steps]
+        ax.plot(steps, means, marker=".", linestyle="--", label=label)
     steps = sorted({int(row["timesteps"]) for row in rows})
     per_step = [[float(row["eval_mean"]) for row in rows if int(row["timesteps"]) == step] for step in steps]
     ax.plot(steps, [np.mean(v) for v in per_step], marker="o", label="PCPMPC (mean over seeds)")
@@ -160,7 +172,13 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--progress-bar", action="store_true")
     parser.add_argument("--verbose", type=int, default=0)
+    parser.add_argument(
+        "--baseline", nargs="*", default=[], metavar="CSV=LABEL", help="earlier curves (their CSV) drawn dashed"
+    )
     args = parser.parse_args()
+    for item in args.baseline:
+        if "=" not in item or not Path(item.partition("=")[0]).is_file():
+            parser.error(f"--baseline {item!r}: give CSV=LABEL with an existing CSV file")
     if args.threads:
         th.set_num_threads(args.threads)
     hyperparams = parse_hyperparams(args.hyperparams)
@@ -187,6 +205,7 @@ def main() -> None:
         f"PCPMPC on {args.env} ({settings}; n_envs={args.n_envs}, seeds {args.seeds})",
         png_out,
         random_mean,
+        {label: read_rows(Path(path)) for path, _, label in (item.partition("=") for item in args.baseline)},
     )
     final = [float(row["eval_mean"]) for row in rows if int(row["timesteps"]) == max(int(r["timesteps"]) for r in rows)]
     best = max(float(row["eval_mean"]) for row in rows)
