@@ -9,6 +9,7 @@ Swimmer-v5: &paper
   n_envs: 4
   plan_range: 50
   horizon: 100
+  planner: 'cem'
   n_candidates: 50
   n_elites: 5
   cem_iterations: 3

@@ -1,7 +1,8 @@
 # PCPMPC for the rl-zoo3 harness (python -m sb3_mbrl.train --algo pcpmpc --env ENV).
-# CPU-practical settings: the package defaults (R=5, H=30, 3x256 SELU net, N=50, K=5, 3 CEM rounds, M=4) for any env,
-# Swimmer's long plan (R=50, H=100: the package defaults until issue 9) and HalfCheetah's R=5, H=20 below.
-# The paper's settings are in pcpmpc-paper.yml.
+# CPU-practical settings: the package defaults (R=5, H=30, 3x256 SELU net, the paper's CEM: N=50, K=5, 3 rounds, M=4)
+# for any env; Swimmer's long plan (R=50, H=100) and HalfCheetah's R=5, H=20 below, both planned by iCEM at the
+# paper's budget of 150 model evaluations per step (N=59: 59 + 47 + 37 fresh plans, 2 kept elites per iteration and
+# the mean plan; README "Planners"). The paper's settings (its CEM included) are in pcpmpc-paper.yml.
 
 default:
   policy: 'MlpPolicy'
@@ -15,6 +16,9 @@ Swimmer-v5:
   n_envs: 4
   plan_range: 50
   horizon: 100
+  planner: 'icem'
+  n_candidates: 59
+  policy_kwargs: "dict(planner_kwargs=dict(noise_beta=2.0, init_std=1.0))"
 
 # the learning curve in the README: ~390 at 100k env steps (seeds 0, 1); sb3_mbrl.compare: 400.4 +- 29.4 (seeds 0-2)
 HalfCheetah-v5:
@@ -23,3 +27,6 @@ HalfCheetah-v5:
   n_envs: 4
   plan_range: 5
   horizon: 20
+  planner: 'icem'
+  n_candidates: 59
+  policy_kwargs: "dict(planner_kwargs=dict(noise_beta=0.25))"

@@ -18,17 +18,14 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_mbrl import PCPMPC
 from sb3_mbrl.common.evaluation import UniformRandomPolicy, evaluate
-from sb3_mbrl.zoo import ALGO_NAME, hyperparams_dir
-
-# keys of a zoo entry that are about the harness, not the model
-HARNESS_KEYS = ("policy", "n_timesteps", "n_envs")
+from sb3_mbrl.zoo import ALGO_NAME, hyperparams_dir, model_kwargs
 
 
 def zoo_settings(env_id: str) -> dict[str, Any]:
     """The model settings of ``env_id``'s entry in ``hyperparams/pcpmpc.yml`` (empty: the package defaults)."""
     with open(hyperparams_dir() / f"{ALGO_NAME}.yml") as file:
         entry = (yaml.safe_load(file) or {}).get(env_id, {})
-    return {key: value for key, value in entry.items() if key not in HARNESS_KEYS}
+    return model_kwargs(entry)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -15,14 +15,32 @@ def hyperparams_dir() -> Path:
     return Path(str(files("sb3_mbrl.hyperparams")))
 
 
+# keys of a zoo entry that are about the harness, not the model
+HARNESS_KEYS = ("policy", "n_timesteps", "n_envs", "env_wrapper", "normalize", "frame_stack", "callback")
+
+
+def model_kwargs(entry: dict[str, Any]) -> dict[str, Any]:
+    """
+    The model's keyword arguments in a zoo entry (``hyperparams/*.yml``), with a ``policy_kwargs`` string evaluated
+    as the zoo's ``ExperimentManager`` evaluates it (in its module's namespace: ``nn``, ``dict``...).
+    """
+    from rl_zoo3 import exp_manager
+
+    kwargs = {key: value for key, value in entry.items() if key not in HARNESS_KEYS}
+    if isinstance(kwargs.get("policy_kwargs"), str):
+        kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"], vars(exp_manager))
+    return kwargs
+
+
 def sample_pcpmpc_params(trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-    """Optuna search space of PCPMPC for the zoo's ``-optimize``: model range, horizon, CEM and fit settings."""
+    """Optuna search space of PCPMPC for the zoo's ``-optimize``: model range, horizon, planner and fit settings."""
     horizon = trial.suggest_categorical("horizon", [20, 50, 100])
     # optuna's categorical choices must not depend on other parameters: R is capped at H instead
     plan_range = min(trial.suggest_categorical("plan_range", [5, 10, 25, 50]), horizon)
     return {
         "horizon": horizon,
         "plan_range": plan_range,
+        "planner": trial.suggest_categorical("planner", ["cem", "icem"]),
         "n_candidates": trial.suggest_categorical("n_candidates", [25, 50, 100]),
         "cem_iterations": trial.suggest_int("cem_iterations", 2, 5),
         "candidate_std": trial.suggest_float("candidate_std", 0.1, 1.0, log=True),

@@ -248,18 +248,14 @@ def test_tensorboard_gets_losses_horizon_error_planning_time_and_return(tmp_path
 
 def test_project_pcpmpc_entries_build_their_planner():
     """Every entry of the project's PCPMPC files builds, with the planner and planner settings it names."""
-    import torch as th
-
     from sb3_mbrl import PCPMPC
     from sb3_mbrl.common.planners import PLANNERS
+    from sb3_mbrl.zoo import model_kwargs
 
-    not_pcpmpc = {"policy", "n_timesteps", "n_envs", "env_wrapper", "normalize"}
     for name in ("pcpmpc.yml", "pcpmpc-paper.yml"):
         entries = yaml.safe_load((hyperparams_dir() / name).read_text())
         for env_id, entry in entries.items():
-            kwargs = {key: value for key, value in entry.items() if key not in not_pcpmpc}
-            if "policy_kwargs" in kwargs:  # as the zoo reads it
-                kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"], {"nn": th.nn, "dict": dict})
+            kwargs = model_kwargs(entry)
             model = PCPMPC("Swimmer-v5" if env_id == "default" else env_id, **kwargs)
             assert model.planner_class is PLANNERS[entry.get("planner", "cem")], (name, env_id)
             planner_kwargs = kwargs.get("policy_kwargs", {}).get("planner_kwargs", {})
