@@ -261,3 +261,14 @@ def test_project_pcpmpc_entries_build_their_planner():
             planner_kwargs = kwargs.get("policy_kwargs", {}).get("planner_kwargs", {})
             for key, value in planner_kwargs.items():
                 assert getattr(model.planner, key) == value, (name, env_id, key)
+
+
+def test_demo_reads_the_swimmer_entry_as_the_zoo_does():
+    from sb3_mbrl import PCPMPC
+    from sb3_mbrl.demo import zoo_settings
+
+    settings = zoo_settings("Swimmer-v5")
+    assert isinstance(settings.get("policy_kwargs", {}), dict) and "n_timesteps" not in settings
+    model = PCPMPC("Swimmer-v5", **settings)
+    assert model.plan_range == settings["plan_range"] and model.horizon == settings["horizon"]
+    assert zoo_settings("Hopper-v5") == {}  # no entry: the package defaults
