@@ -12,6 +12,7 @@ finished seeds and continues an interrupted one from its last checkpoint.
 import argparse
 import csv
 import os
+import textwrap
 import time
 from pathlib import Path
 
@@ -149,7 +150,7 @@ def plot(
         ax.axhline(random_return, color="red", linewidth=1, label=f"random policy ({random_return:.1f})")
     ax.set_xlabel("env steps")
     ax.set_ylabel("evaluation return (deterministic)")
-    ax.set_title(title, fontsize=9)
+    ax.set_title(textwrap.fill(title, 95), fontsize=8)
     ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
     fig.savefig(png, dpi=110)
