@@ -1,26 +1,26 @@
 # PCPMPC for the rl-zoo3 harness (python -m sb3_mbrl.train --algo pcpmpc --env ENV).
 # CPU-practical settings: the package defaults (R=5, H=30, 3x256 SELU net, the paper's CEM: N=50, K=5, 3 rounds, M=4)
-# for any env; Swimmer's long plan (R=50, H=100) and HalfCheetah's R=5, H=20 below, both planned by iCEM at the
+# for any env; Swimmer's long plan (R=50, H=100, the paper's CEM) and HalfCheetah's R=5, H=20 planned by iCEM at the
 # paper's budget of 150 model evaluations per step (N=59: 59 + 47 + 37 fresh plans, 2 kept elites per iteration and
-# the mean plan; README "Planners"). The paper's settings (its CEM included) are in pcpmpc-paper.yml.
+# the mean plan), below (README "Planners"). The paper's settings (its CEM included) are in pcpmpc-paper.yml.
 
 default:
   policy: 'MlpPolicy'
   n_timesteps: !!float 5e4
   n_envs: 4
 
-# the learning curve in the README: 62.9 at 200k env steps (seed 0); sb3_mbrl.compare: 53.8 +- 9.7 (seeds 0-2)
+# the learning curve in the README: 62.9 at 200k env steps (seed 0); sb3_mbrl.compare: 53.8 +- 9.7 (seeds 0-2).
+# iCEM (N=59, noise_beta=2, init_std=1) is the better planner with the exact model here but not with the learned PCP
+# (seed 0: 18.0 against 40.9 at 80k env steps, -2.2 against 58.9 in the main job at 50k), so Swimmer keeps CEM.
 Swimmer-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 2e5
   n_envs: 4
   plan_range: 50
   horizon: 100
-  planner: 'icem'
-  n_candidates: 59
-  policy_kwargs: "dict(planner_kwargs=dict(noise_beta=2.0, init_std=1.0))"
 
-# the learning curve in the README: ~390 at 100k env steps (seeds 0, 1); sb3_mbrl.compare: 400.4 +- 29.4 (seeds 0-2)
+# the learning curve in the README: 552.2 at 100k env steps, best 804.7 at 50k (seed 0; with the paper's CEM: 383.9,
+# best 403.5); sb3_mbrl.compare (with CEM, before issue 10): 400.4 +- 29.4 (seeds 0-2)
 HalfCheetah-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 1e5
