@@ -16,7 +16,10 @@ from tests.conftest import TINY, DiscreteObservationEnv, NonFiniteAfter, WalkToT
         (dict(n_elites=51), r"n_elites must be an int >= 1 and <= n_candidates=50, got 51"),
         (dict(objective="speed"), r"objective must be one of \['reward', 'x_progress'\] .*, got 'speed'"),
         (dict(predictor="gp"), r"predictor must be one of \['mujoco', 'pcp'\] or a Predictor subclass, got 'gp'"),
-        (dict(planner="mppi"), r"planner must be one of \['cem'\] or a Planner subclass, got 'mppi'"),
+        (
+            dict(planner="mppi"),
+            r"planner must be one of \['cem', 'icem', 'random_shooting'\] or a Planner subclass, got 'mppi'",
+        ),
         (dict(planning_action_noise=-0.1), r"planning_action_noise must be >= 0.0, got -0.1"),
         (dict(plan_range=2.5), r"plan_range must be an int, got 2.5 \(float\)"),
         (dict(n_candidates=50.0), r"n_candidates must be an int, got 50.0 \(float\)"),

@@ -221,5 +221,3 @@ def test_planner_settings_are_checked():
         ICEMPlanner(5, 1, population_decay=0.5)
     with pytest.raises(ValueError, match="candidate_distribution must be 'uniform' or 'correlated'"):
         RandomShootingPlanner(5, 1, candidate_distribution="gaussian")
-    with pytest.raises(ValueError, match=r"planner must be one of \['cem', 'icem', 'random_shooting'\]"):
-        PCPMPC(short_swimmer(), planner="mppi")
