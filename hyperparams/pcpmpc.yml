@@ -10,8 +10,9 @@ default:
   n_envs: 4
 
 # the learning curve in the README: 62.9 at 200k env steps (seed 0); sb3_mbrl.compare: 53.8 +- 9.7 (seeds 0-2).
-# iCEM (N=59, noise_beta=2, init_std=1) is the better planner with the exact model here but not with the learned PCP
-# (seed 0: 18.0 against 40.9 at 80k env steps, -2.2 against 58.9 in the main job at 50k), so Swimmer keeps CEM.
+# iCEM (N=59, noise_beta=2, init_std=1) is the better planner with the exact model (179.0 against 151.5, seed 0) but
+# with the learned PCP it is behind CEM until 80k env steps (18.0 vs 40.9; the main job at 50k: -2.2 vs 58.9) and
+# ahead from 100k (92.1 vs 51.7 at 120k), one seed: Swimmer keeps CEM, which serves the 50k main job.
 Swimmer-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 2e5
