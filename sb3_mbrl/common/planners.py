@@ -246,7 +246,7 @@ class CEMPlanner(Planner):
         return elites[:, 0, 0], elites
 
 
-class ICEMPlanner(Planner):
+class ICEMPlanner(CEMPlanner):
     """
     iCEM (Pinneri et al. 2020, "Sample-efficient cross-entropy method for real-time planning", Algorithm 1), batched
     over envs and candidates.
@@ -286,14 +286,7 @@ class ICEMPlanner(Planner):
         momentum: float = 0.1,
         init_std: float = 0.5,
     ):
-        check_int("n_candidates", n_candidates)
-        check_int("n_elites", n_elites, maximum=n_candidates, maximum_name="n_candidates")
-        super().__init__(
-            horizon, act_dim, CorrelatedActionSampler(act_dim, check_float("candidate_std", candidate_std))
-        )
-        self.n_candidates = n_candidates
-        self.n_elites = n_elites
-        self.n_iterations = check_int("cem_iterations", n_iterations)
+        super().__init__(horizon, act_dim, n_candidates, n_elites, n_iterations, candidate_std)
         self.noise_beta = check_float("noise_beta", noise_beta)
         self.population_decay = check_float("population_decay", population_decay, minimum=1.0)
         self.keep_elites_fraction = check_float("keep_elites_fraction", keep_elites_fraction, below=1.0 + 1e-12)
