@@ -330,11 +330,10 @@ class ICEMPlanner(CEMPlanner):
         kept = None  # plans carried into the next iteration, (n_envs, n_kept, horizon, act_dim)
         if warm_start is not None:
             warm_mean, warm_elites = warm_start[:, :1], warm_start[:, 1 : 1 + self.n_kept]
-            if warm_start_mask is not None:
+            if warm_start_mask is not None:  # envs without a warm start: the zero mean and fresh would-be kept plans
                 keep = warm_start_mask[:, None, None, None]
                 warm_mean = th.where(keep, warm_mean, mean)
-                fresh = self._sample(mean, std, self.n_kept, generator)
-                warm_elites = th.where(keep, warm_elites, fresh)
+                warm_elites = th.where(keep, warm_elites, self._sample(mean, std, self.n_kept, generator))
             mean, kept = warm_mean, warm_elites
         best_plan = best_score = None
         for iteration in range(self.n_iterations):

@@ -29,6 +29,7 @@ from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.planners import PLANNERS, resolve_planner
 from sb3_mbrl.common.reference import PAPER_HORIZON_RETURNS, PAPER_PLANNER_CEILINGS, env_family
 from sb3_mbrl.common.simulator import PhysicsStateObservation
+from sb3_mbrl.pcpmpc.pcpmpc import PLANNER_ARGUMENTS
 
 CSV_FIELDS = [
     "env",
@@ -121,8 +122,8 @@ def evaluations_per_step(config: dict[str, Any]) -> int:
     """Model evaluations per timestep of a cell's planner (its budget)."""
     kwargs = planner_kwargs(config)
     planner_class = resolve_planner(kwargs.pop("planner"))
-    names = {"cem_iterations": "n_iterations"}
-    kwargs = {names.get(key, key): value for key, value in kwargs.items()}
+    names = {name: planner_name for planner_name, name in PLANNER_ARGUMENTS.items()}
+    kwargs = {names[key]: value for key, value in kwargs.items()}
     return planner_class(horizon=1, act_dim=1, **kwargs, **config["planner_settings"]).evaluations_per_step
 
 
@@ -130,8 +131,8 @@ def candidates_for_budget(config: dict[str, Any], budget: int) -> int:
     """The largest N whose planner scores at most ``budget`` plans per timestep (at least 2K, or 1)."""
     smallest = 2 * config["n_elites"] if config["planner"] in ELITE_PLANNERS else 1
     n_candidates = smallest
-    if evaluations_per_step({**config, "n_candidates": n_candidates}) > budget:
-        least = evaluations_per_step({**config, "n_candidates": n_candidates})
+    least = evaluations_per_step({**config, "n_candidates": n_candidates})
+    if least > budget:
         raise ValueError(
             f"--budgets {budget}: {config['planner']} with K={config['n_elites']} and {config['cem_iterations']} "
             f"rounds scores at least {least} plans per step (N = 2K = {smallest}); give a budget >= {least}"
@@ -430,6 +431,8 @@ def write_results(args: argparse.Namespace, names: set[str], stem: str) -> list[
     """Rewrite ``<stem>.csv`` and ``<stem>.png`` from the finished cells of this sweep; return those cells."""
     cells = [cell for cell in load_cells(args.out / "cells") if cell_name(cell) in names]
     write_csv(cells, args.out / f"{stem}.csv")
+    if not cells:  # nothing finished yet (a --report before any cell): no figure
+        return cells
     plot(cells, args.out / f"{stem}.png", _title(args))
     if args.budgets and len(args.budgets) > 1:
         plot(cells, args.out / f"{stem}_budget.png", _title(args), by="budget")

@@ -12,6 +12,16 @@ from sb3_mbrl.common.predictors import Predictor
 from sb3_mbrl.pcpmpc.policies import MlpPolicy, PCPMPCPolicy
 
 
+# planner constructor argument -> the PCPMPC argument that sets it
+PLANNER_ARGUMENTS = {
+    "horizon": "horizon",
+    "n_candidates": "n_candidates",
+    "n_elites": "n_elites",
+    "n_iterations": "cem_iterations",
+    "candidate_std": "candidate_std",
+}
+
+
 class PCPMPC(MPCAlgorithm):
     """
     Plan-conditional predictor with CEM model-predictive control, trained by on-policy data aggregation
@@ -141,17 +151,10 @@ class PCPMPC(MPCAlgorithm):
 
     def _planner_kwargs(self) -> dict[str, Any]:
         """The settings above that the planner takes; one it does not take must be left at its default."""
-        settings = {  # planner argument -> PCPMPC argument
-            "horizon": "horizon",
-            "n_candidates": "n_candidates",
-            "n_elites": "n_elites",
-            "n_iterations": "cem_iterations",
-            "candidate_std": "candidate_std",
-        }
         accepted = inspect.signature(self.planner_class).parameters
         defaults = inspect.signature(PCPMPC.__init__).parameters
         kwargs = {}
-        for planner_name, name in settings.items():
+        for planner_name, name in PLANNER_ARGUMENTS.items():
             value = getattr(self, name)
             if planner_name in accepted:
                 kwargs[planner_name] = value
