@@ -146,6 +146,16 @@ class TrajectoryBuffer:
         """Number of distinct windows of ``n_steps`` actions in a split (terminal windows cut short included)."""
         return int(self._window_counts(self._flat(validation), n_steps, include_terminal).sum())
 
+    def episode_ids(self, validation: bool = False) -> np.ndarray:
+        """
+        Stable ids of a split's episodes, in storage order: the order in which they were added (0 for the first
+        ever), which dropping the oldest episodes does not change. ``(n_episodes_in_split,)``
+        """
+        first_id = self.n_episodes_added - len(self.episodes)
+        return np.array(
+            [first_id + i for i, held_out in enumerate(self.is_validation) if held_out == validation], dtype=np.int64
+        )
+
     def states(self, validation: bool = False) -> np.ndarray:
         """All stored states of a split, ``(n_states, obs_dim)``."""
         return self._flat(validation).states
@@ -158,11 +168,16 @@ class TrajectoryBuffer:
         rng: np.random.Generator,
         validation: bool = False,
         include_terminal: bool = True,
+        episode_weights: np.ndarray | None = None,
     ) -> WindowSamples:
         """
         Sample windows uniformly among all windows of the split, each with a length R' drawn uniformly from
         ``window_lengths`` (every R' <= ``plan_range``); with ``include_terminal``, windows of terminated episodes
         that would run past the terminal state end there (their R' is shorter).
+
+        :param episode_weights: each window of the split's i-th episode (``episode_ids`` order) is drawn with
+            probability proportional to ``episode_weights[i]`` (a bootstrap resample of D counts each episode 0, 1, 2...
+            times), ``(n_episodes_in_split,)``; None: all windows alike
 
         :return: the batch, actions zero-padded to ``(batch_size, plan_range, act_dim)``
         """
@@ -180,10 +195,18 @@ class TrajectoryBuffer:
             if total == 0:
                 split = "validation" if validation else "training"
                 raise ValueError(f"no {split} episode has {length} steps or more; collect more data first")
-            cumulative = np.cumsum(counts)
-            draw = rng.integers(total, size=int(chosen.sum()))
-            episode = np.searchsorted(cumulative, draw, side="right")
-            starts[chosen] = flat.starts[episode] + draw - (cumulative[episode] - counts[episode])
+            if episode_weights is None:
+                cumulative = np.cumsum(counts)
+                draw = rng.integers(total, size=int(chosen.sum()))
+                episode = np.searchsorted(cumulative, draw, side="right")
+                offset = draw - (cumulative[episode] - counts[episode])
+            else:
+                weighted = counts * np.asarray(episode_weights, dtype=np.float64)
+                if weighted.sum() <= 0:
+                    raise ValueError(f"episode_weights give no weight to any episode with {length} steps or more")
+                episode = rng.choice(len(counts), size=int(chosen.sum()), p=weighted / weighted.sum())
+                offset = rng.integers(counts[episode])
+            starts[chosen] = flat.starts[episode] + offset
             episodes[chosen] = episode
         # a terminal window stops at its episode's last state
         episode_ends = flat.starts[episodes] + flat.lengths[episodes]

@@ -5,31 +5,47 @@ from typing import ClassVar
 
 import torch as th
 
+from sb3_mbrl.common.checks import check_float
 from sb3_mbrl.common.predictors import Rollout
 
 
 class Objective(ABC):
-    """A batched score of rolled-out plans; with several particles per plan, their mean."""
+    """
+    A batched score of rolled-out plans: the mean of its particles' values, or with ``pessimism`` kappa the mean
+    minus kappa times their std (a plan whose outcome the model is unsure of scores lower).
+
+    :param pessimism: kappa >= 0; 0: the mean alone
+    """
 
     # whether the predictor must predict rewards for it
     needs_reward: ClassVar[bool] = True
     # whether it reads the x coordinate (then a learned predictor needs the user's x_index)
     needs_x_index: ClassVar[bool] = False
 
+    def __init__(self, pessimism: float = 0.0):
+        self.pessimism = check_float("pessimism", pessimism)
+
     @abstractmethod
+    def particle_values(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
+        """The value of each particle of each plan, ``(batch, n_particles)``."""
+
     def __call__(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
         """
         :param states: the states the plans start from, ``(batch, state_dim)``
         :param rollout: the predictor's rollout of each plan
         :return: ``(batch,)``, higher is better
         """
+        values = self.particle_values(states, rollout)
+        if not self.pessimism:
+            return values.mean(dim=1)
+        return values.mean(dim=1) - self.pessimism * values.std(dim=1, correction=0)
 
 
 class RewardObjective(Objective):
     """The predicted sum of the env's rewards over H, counted until a predicted termination (any env)."""
 
-    def __call__(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
-        return rollout.returns.mean(dim=1)
+    def particle_values(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
+        return rollout.returns
 
 
 class XProgressObjective(Objective):
@@ -37,16 +53,18 @@ class XProgressObjective(Objective):
     The paper's sparse objective r^(s_{t+H}) = s~_{t+H}[x] - s_t[x], the x distance travelled over the plan.
 
     :param x_index: index of x in the predictor's states
+    :param pessimism: kappa, as ``Objective``
     """
 
     needs_reward = False
     needs_x_index = True
 
-    def __init__(self, x_index: int):
+    def __init__(self, x_index: int, pessimism: float = 0.0):
+        super().__init__(pessimism)
         self.x_index = x_index
 
-    def __call__(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
-        return (rollout.final_states[..., self.x_index] - states[:, None, self.x_index]).mean(dim=1)
+    def particle_values(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
+        return rollout.final_states[..., self.x_index] - states[:, None, self.x_index]
 
 
 OBJECTIVES: dict[str, type[Objective]] = {"reward": RewardObjective, "x_progress": XProgressObjective}

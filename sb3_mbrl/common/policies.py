@@ -11,14 +11,19 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_mbrl.common.checks import lookup_class
+from sb3_mbrl.common.ensemble import ProbabilisticEnsemblePCP
 from sb3_mbrl.common.objectives import OBJECTIVES, Objective
 from sb3_mbrl.common.planners import Planner, resolve_planner
 from sb3_mbrl.common.predictors import PlanConditionalPredictor, Predictor, scale_action
 from sb3_mbrl.common.simulator import MujocoPredictor
 
-# predictor="name" -> class, as SB3's policy_aliases. "pcp": the learned f_R (R=1: the ACP); "mujoco": the
-# simulator itself, MJC (paper 3.2), which needs no learning
-PREDICTORS: dict[str, type[Predictor]] = {"pcp": PlanConditionalPredictor, "mujoco": MujocoPredictor}
+# predictor="name" -> class, as SB3's policy_aliases. "pcp": the learned f_R (R=1: the ACP); "pe_pcp": a probabilistic
+# ensemble of them (R=1: PETS's model); "mujoco": the simulator itself, MJC (paper 3.2), which needs no learning
+PREDICTORS: dict[str, type[Predictor]] = {
+    "pcp": PlanConditionalPredictor,
+    "pe_pcp": ProbabilisticEnsemblePCP,
+    "mujoco": MujocoPredictor,
+}
 
 
 def resolve_predictor(name: str | type[Predictor]) -> type[Predictor]:
@@ -51,6 +56,8 @@ class MPCPolicy(BasePolicy):
         that does not know it (the simulator does)
     :param planning_action_noise: std of Gaussian noise added (in [-1, 1] units, then clipped) to every action the
         model is given while planning; the executed action stays noise-free (paper 3.2, footnote 3)
+    :param pessimism: kappa: a plan scores the mean of its particles' values minus kappa times their std (a
+        predictor with several particles per plan: the probabilistic ensemble); 0: the mean
     :param net_arch: hidden layers of a learned predictor (its default if None)
     :param activation_fn: activation of a learned predictor (paper: SELU)
     :param optimizer_class: optimizer of a learned predictor (paper: AMSGrad)
@@ -69,6 +76,7 @@ class MPCPolicy(BasePolicy):
         objective: str = "reward",
         x_index: int | None = None,
         planning_action_noise: float = 0.0,
+        pessimism: float = 0.0,
         net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.SELU,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
@@ -86,6 +94,7 @@ class MPCPolicy(BasePolicy):
         self.objective_name = objective
         self.x_index = x_index
         self.planning_action_noise = planning_action_noise
+        self.pessimism = pessimism
         self.net_arch = net_arch
         self.activation_fn = activation_fn
         self.obs_dim = int(np.prod(observation_space.shape))
@@ -101,9 +110,9 @@ class MPCPolicy(BasePolicy):
         self.planner = self.planner_class(act_dim=self.act_dim, **self.planner_kwargs)
         if objective_type.needs_x_index:
             own_x = self.predictor.own_x_index
-            self.objective = objective_type(own_x if own_x is not None else x_index)
+            self.objective = objective_type(own_x if own_x is not None else x_index, pessimism=pessimism)
         else:
-            self.objective = objective_type()
+            self.objective = objective_type(pessimism=pessimism)
         self.optimizer: th.optim.Optimizer | None = None
         if self.predictor.learns:
             self.optimizer = self.optimizer_class(
@@ -123,6 +132,7 @@ class MPCPolicy(BasePolicy):
             objective=self.objective_name,
             x_index=self.x_index,
             planning_action_noise=self.planning_action_noise,
+            pessimism=self.pessimism,
             net_arch=self.net_arch,
             activation_fn=self.activation_fn,
         )
@@ -147,7 +157,7 @@ class MPCPolicy(BasePolicy):
             plans = (plans + self.planning_action_noise * noise).clamp_(-1.0, 1.0)
         states = self.predictor.planning_states(observations)
         states = states[:, None].expand(n_envs, n_plans, states.shape[-1]).reshape(n_envs * n_plans, -1)
-        rollout = self.predictor.rollout(states, plans.reshape(n_envs * n_plans, *plans.shape[2:]))
+        rollout = self.predictor.rollout(states, plans.reshape(n_envs * n_plans, *plans.shape[2:]), generator)
         return self.objective(states, rollout).reshape(n_envs, n_plans)
 
     @th.no_grad()

@@ -68,10 +68,11 @@ class Predictor(nn.Module, ABC):
         return observations
 
     @abstractmethod
-    def rollout(self, states: th.Tensor, plans: th.Tensor) -> Rollout:
+    def rollout(self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> Rollout:
         """
         :param states: ``(batch, state_dim)``
         :param plans: actions in [-1, 1], ``(batch, horizon, act_dim)``
+        :param generator: the draws of a stochastic model (its particles) come from it (None: torch's global one)
         """
 
     # the fit of a learned model (the algorithm calls these in this order)
@@ -168,7 +169,15 @@ class PlanConditionalPredictor(Predictor):
         self.predict_delta = predict_delta
         self.predict_reward = predict_reward
         self.output_dim = obs_dim + int(predict_reward)
-        input_dim = obs_dim + plan_range * act_dim + 1
+        self._build_networks(obs_dim + plan_range * act_dim + 1, activation_fn)
+        # whether D held a terminated episode at the last fit: a Python bool, so that planning never waits on the
+        # device to read it, saved with the state dict as the module's extra state
+        self.learns_termination = False
+        self.obs_normalizer = Normalizer(obs_dim)
+        self.target_normalizer = Normalizer(self.output_dim)
+
+    def _build_networks(self, input_dim: int, activation_fn: type[nn.Module]) -> None:
+        """The MLP ``net`` (features -> normalised prediction) and the termination head on its last hidden layer."""
         self.net = nn.Sequential(*create_mlp(input_dim, self.output_dim, self.net_arch, activation_fn))
         if activation_fn is nn.SELU:
             # LeCun normal initialisation keeps SELU networks self-normalising (Klambauer et al., 2017)
@@ -180,11 +189,6 @@ class PlanConditionalPredictor(Predictor):
         with th.random.fork_rng(devices=[]):
             th.manual_seed(th.initial_seed() + 1)
             self.termination_head = nn.Linear(self.net_arch[-1] if self.net_arch else input_dim, 1)
-        # whether D held a terminated episode at the last fit: a Python bool, so that planning never waits on the
-        # device to read it, saved with the state dict as the module's extra state
-        self.learns_termination = False
-        self.obs_normalizer = Normalizer(obs_dim)
-        self.target_normalizer = Normalizer(self.output_dim)
 
     @property
     def window_lengths(self) -> list[int]:
@@ -211,22 +215,34 @@ class PlanConditionalPredictor(Predictor):
         :return: normalised prediction ``(batch, output_dim)`` and the termination logit ``(batch,)`` (None while
             no termination has been seen)
         """
-        batch, length = actions.shape[:2]
-        if length > self.plan_range:
-            raise ValueError(f"a plan chunk has at most plan_range={self.plan_range} actions, got {length}")
-        if length < self.plan_range:
-            actions = th.cat([actions, actions.new_zeros(batch, self.plan_range - length, self.act_dim)], dim=1)
-        if n_steps is None:
-            n_steps = length
-        if isinstance(n_steps, int):
-            fraction = states.new_full((batch, 1), n_steps / self.plan_range)
-        else:
-            fraction = (n_steps.to(states.dtype) / self.plan_range)[:, None]
-        features = th.cat([self.obs_normalizer.normalize(states), actions.reshape(batch, -1), fraction], dim=1)
+        features = self._features(states, actions, n_steps)
         if not self.learns_termination:
             return self.net(features), None
         hidden = self.net[:-1](features)
         return self.net[-1](hidden), self.termination_head(hidden)[:, 0]
+
+    def _features(self, states: th.Tensor, actions: th.Tensor, n_steps: th.Tensor | int | None) -> th.Tensor:
+        """
+        The network's input [normalised s_t, a_t..a_{t+R-1} zero-padded to R, R' / R] for any leading batch dims.
+
+        :param states: ``(*batch, obs_dim)``
+        :param actions: ``(*batch, R', act_dim)``, R' <= plan_range
+        :param n_steps: R' per row ``(*batch,)`` or for all rows; default: R'
+        :return: ``(*batch, obs_dim + plan_range * act_dim + 1)``
+        """
+        batch, length = actions.shape[:-2], actions.shape[-2]
+        if length > self.plan_range:
+            raise ValueError(f"a plan chunk has at most plan_range={self.plan_range} actions, got {length}")
+        if length < self.plan_range:
+            padding = actions.new_zeros(*batch, self.plan_range - length, self.act_dim)
+            actions = th.cat([actions, padding], dim=-2)
+        if n_steps is None:
+            n_steps = length
+        if isinstance(n_steps, int):
+            fraction = states.new_full((*batch, 1), n_steps / self.plan_range)
+        else:
+            fraction = (n_steps.to(states.dtype) / self.plan_range)[..., None]
+        return th.cat([self.obs_normalizer.normalize(states), actions.reshape(*batch, -1), fraction], dim=-1)
 
     def forward(
         self, states: th.Tensor, actions: th.Tensor, n_steps: th.Tensor | int | None = None
@@ -246,7 +262,7 @@ class PlanConditionalPredictor(Predictor):
         termination = None if termination_logit is None else th.sigmoid(termination_logit)
         return next_states, reward_sums, termination
 
-    def rollout(self, states: th.Tensor, plans: th.Tensor) -> Rollout:
+    def rollout(self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> Rollout:
         """
         # F_H(s_t, a_t..a_{t+H-1}): f_R applied ceil(H / R) times, the last chunk with R' = H mod R actions;
         # the return sums each chunk's reward times the predicted probability of being alive at its start.
@@ -277,14 +293,17 @@ class PlanConditionalPredictor(Predictor):
         rng: np.random.Generator,
         validation: bool,
         window_length: int | None = None,
+        episode_weights: np.ndarray | None = None,
     ) -> Batch:
         """
         Windows of D as tensors ``(states, actions, n_steps, next_states, reward_sums, terminations)``: f_R's
         training windows (R' from ``window_lengths``, padded to R, terminal ones included), or with ``window_length``
-        whole plans of exactly that many steps.
+        whole plans of exactly that many steps; ``episode_weights`` as ``TrajectoryBuffer.sample_windows``.
         """
         if window_length is None:
-            samples = buffer.sample_windows(batch_size, self.plan_range, self.window_lengths, rng, validation)
+            samples = buffer.sample_windows(
+                batch_size, self.plan_range, self.window_lengths, rng, validation, episode_weights=episode_weights
+            )
         else:
             samples = buffer.sample_windows(
                 batch_size, window_length, [window_length], rng, validation, include_terminal=False
@@ -311,7 +330,7 @@ class PlanConditionalPredictor(Predictor):
     def _raw_targets(self, states: th.Tensor, next_states: th.Tensor, reward_sums: th.Tensor) -> th.Tensor:
         target = next_states - states if self.predict_delta else next_states
         if self.predict_reward:
-            target = th.cat([target, reward_sums[:, None]], dim=1)
+            target = th.cat([target, reward_sums[..., None]], dim=-1)
         return target
 
     def sample_batch(
