@@ -1,10 +1,10 @@
 """
-PCPMPC and PPO side by side: every (algo, seed) is trained by the same zoo harness (``sb3_mbrl.train``) with one
+PCPMPC, PETS and PPO side by side: every (algo, seed) is trained by the same zoo harness (``sb3_mbrl.train``) with one
 evaluation protocol (the zoo's EvalCallback: deterministic, the same ``--eval-freq`` in env steps and number of
 episodes), then ``compare.png`` and ``compare.md`` are written from the zoo's own ``evaluations.npz`` and
 ``monitor.csv``.
 
-    python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc ppo --n-timesteps 200000 --seeds 3
+    python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc pets ppo --n-timesteps 200000 --seeds 3
 
 A finished (algo, seed) run (its final model saved) is reused on rerun; an unfinished one is started again.
 """
@@ -24,6 +24,7 @@ from stable_baselines3.common.results_plotter import X_WALLTIME, ts2xy, window_f
 
 from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.reference import reference_lines
+from sb3_mbrl.zoo import MPC_ALGOS
 
 
 def seed_folder(root: Path, algo: str, seed: int) -> Path:
@@ -48,7 +49,7 @@ def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
     command += ["-n", str(args.n_timesteps), "-f", str(log_folder)]
     command += ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes)]
     command += ["--n-eval-envs", str(args.n_eval_envs)]
-    if algo == "pcpmpc":
+    if algo in MPC_ALGOS:  # the dataset D, for studies of the models on it
         command.append("--save-replay-buffer")
     if args.conf_dir is not None and (args.conf_dir / f"{algo}.yml").exists():
         command += ["-conf", str(args.conf_dir / f"{algo}.yml")]

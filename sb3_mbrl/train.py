@@ -1,6 +1,7 @@
-"""rl-zoo3's ``train`` with PCPMPC registered and this project's hyperparameters:
+"""rl-zoo3's ``train`` with PCPMPC and PETS registered and this project's hyperparameters:
 
 python -m sb3_mbrl.train --algo pcpmpc --env Swimmer-v5
+python -m sb3_mbrl.train --algo pets --env HalfCheetah-v5
 python -m sb3_mbrl.train --algo ppo --env Swimmer-v5
 """
 

@@ -1,13 +1,17 @@
-"""PCPMPC as an rl-baselines3-zoo algorithm: registration, hyperparameter files and the optuna sampler."""
+"""PCPMPC and PETS as rl-baselines3-zoo algorithms: registration, hyperparameter files and the optuna samplers."""
 
 import sys
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
+from sb3_mbrl.common.mpc_algorithm import MPCAlgorithm
 from sb3_mbrl.pcpmpc import PCPMPC
+from sb3_mbrl.pets import PETS
 
 ALGO_NAME = "pcpmpc"
+# --algo name -> the package's algorithms, added to the zoo's ALGOS
+MPC_ALGOS: dict[str, type[MPCAlgorithm]] = {ALGO_NAME: PCPMPC, "pets": PETS}
 
 
 def hyperparams_dir() -> Path:
@@ -49,12 +53,29 @@ def sample_pcpmpc_params(trial, n_actions: int, n_envs: int, additional_args: di
     }
 
 
+def sample_pets_params(trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """Optuna search space of PETS for the zoo's ``-optimize``: horizon, particles, planner and fit settings."""
+    return {
+        "horizon": trial.suggest_categorical("horizon", [15, 30, 50]),
+        "n_particles": trial.suggest_categorical("n_particles", [5, 10, 20]),
+        "propagation": trial.suggest_categorical("propagation", ["ts_inf", "ts_1"]),
+        "planner": trial.suggest_categorical("planner", ["cem", "icem"]),
+        "n_candidates": trial.suggest_categorical("n_candidates", [25, 50, 100]),
+        "cem_iterations": trial.suggest_int("cem_iterations", 2, 5),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "n_epochs": trial.suggest_categorical("n_epochs", [5, 10, 20]),
+    }
+
+
+SAMPLERS = {ALGO_NAME: sample_pcpmpc_params, "pets": sample_pets_params}
+
+
 def register() -> None:
-    """Add PCPMPC to the zoo's ``ALGOS`` and optuna samplers (before the zoo parses ``--algo``)."""
+    """Add PCPMPC and PETS to the zoo's ``ALGOS`` and optuna samplers (before the zoo parses ``--algo``)."""
     from rl_zoo3 import hyperparams_opt, utils
 
-    utils.ALGOS[ALGO_NAME] = PCPMPC
-    hyperparams_opt.HYPERPARAMS_SAMPLER[ALGO_NAME] = sample_pcpmpc_params
+    utils.ALGOS.update(MPC_ALGOS)
+    hyperparams_opt.HYPERPARAMS_SAMPLER.update(SAMPLERS)
 
 
 CONFIG_FLAGS = ("-conf", "--conf-file")
@@ -98,7 +119,7 @@ def check_config(path: str | Path) -> None:
 
 def run(entry_point, project_config: bool = True) -> None:
     """
-    Run a zoo command line (``rl_zoo3.train.train``, ``rl_zoo3.enjoy.enjoy``) with PCPMPC registered, and for
+    Run a zoo command line (``rl_zoo3.train.train``, ``rl_zoo3.enjoy.enjoy``) with PCPMPC and PETS registered, and for
     training with this project's hyperparameter file (``enjoy`` reads the one saved with the run).
     """
     register()

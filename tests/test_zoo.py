@@ -246,17 +246,18 @@ def test_tensorboard_gets_losses_horizon_error_planning_time_and_return(tmp_path
     assert wanted | {"rollout/ep_rew_mean"} <= tags
 
 
-def test_project_pcpmpc_entries_build_their_planner():
-    """Every entry of the project's PCPMPC files builds, with the planner and planner settings it names."""
-    from sb3_mbrl import PCPMPC
+def test_project_mpc_entries_build_their_planner():
+    """Every entry of the project's PCPMPC and PETS files builds, with the planner and planner settings it names."""
+    from sb3_mbrl import PCPMPC, PETS
     from sb3_mbrl.common.planners import PLANNERS
     from sb3_mbrl.zoo import model_kwargs
 
-    for name in ("pcpmpc.yml", "pcpmpc-paper.yml"):
+    files = {"pcpmpc.yml": PCPMPC, "pcpmpc-paper.yml": PCPMPC, "pets.yml": PETS, "pets-paper.yml": PETS}
+    for name, algorithm in files.items():
         entries = yaml.safe_load((hyperparams_dir() / name).read_text())
         for env_id, entry in entries.items():
             kwargs = model_kwargs(entry)
-            model = PCPMPC("Swimmer-v5" if env_id == "default" else env_id, **kwargs)
+            model = algorithm("Swimmer-v5" if env_id == "default" else env_id, **kwargs)
             assert model.planner_class is PLANNERS[entry.get("planner", "cem")], (name, env_id)
             planner_kwargs = kwargs.get("policy_kwargs", {}).get("planner_kwargs", {})
             for key, value in planner_kwargs.items():

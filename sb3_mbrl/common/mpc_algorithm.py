@@ -7,6 +7,7 @@ what one ``train()`` does.
 """
 
 import copy
+import inspect
 import io
 import os
 import pathlib
@@ -56,12 +57,17 @@ class MPCAlgorithm(BaseAlgorithm):
     :param batch_size: samples per gradient step
     :param buffer_size: transitions kept in D; the oldest episodes are dropped beyond it
     :param validation_fraction: fraction of episodes held out to measure the validation errors
+    :param early_stopping_patience: stop a fit when the loss on held-out episodes has not improved (by 1% of its
+        magnitude) for this many epochs, and keep the parameters of its best epoch (mbrl-lib's patience); None:
+        always ``n_epochs``
     """
 
     policy_aliases: ClassVar[dict[str, type[MPCPolicy]]] = {"MlpPolicy": MPCPolicy}
     policy: MPCPolicy
     # learn(total_timesteps=None) trains this many env steps
     default_total_timesteps: ClassVar[int] = 50_000
+    # planner constructor argument -> the algorithm's attribute that sets it (see ``_planner_kwargs``)
+    planner_arguments: ClassVar[dict[str, str]] = {}
 
     def __init__(
         self,
@@ -79,6 +85,7 @@ class MPCAlgorithm(BaseAlgorithm):
         batch_size: int = 256,
         buffer_size: int = 1_000_000,
         validation_fraction: float = 0.1,
+        early_stopping_patience: int | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -105,6 +112,8 @@ class MPCAlgorithm(BaseAlgorithm):
         check_int("batch_size", batch_size)
         check_int("buffer_size", buffer_size)
         check_float("validation_fraction", validation_fraction, below=1.0)
+        if early_stopping_patience is not None:
+            check_int("early_stopping_patience", early_stopping_patience)
         if env is not None:
             env = self.predictor_class.prepare_env(_make_env(env))
             _check_env(env, buffer_size)
@@ -138,18 +147,37 @@ class MPCAlgorithm(BaseAlgorithm):
         self.batch_size = batch_size
         self.buffer_size = buffer_size
         self.validation_fraction = validation_fraction
+        self.early_stopping_patience = early_stopping_patience
 
     @abstractmethod
     def _predictor_kwargs(self) -> dict[str, Any]:
         """The predictor's constructor arguments this algorithm's hyperparameters make."""
 
-    @abstractmethod
     def _planner_kwargs(self) -> dict[str, Any]:
-        """The planner's constructor arguments this algorithm's hyperparameters make (``horizon`` among them)."""
+        """
+        The planner's constructor arguments this algorithm's hyperparameters make (``planner_arguments``; ``horizon``
+        among them): those the planner takes; one it does not take must be left at its default.
+        """
+        accepted = inspect.signature(self.planner_class).parameters
+        defaults = inspect.signature(type(self).__init__).parameters
+        kwargs = {}
+        for planner_name, name in self.planner_arguments.items():
+            value = getattr(self, name)
+            if planner_name in accepted:
+                kwargs[planner_name] = value
+            elif value != defaults[name].default:
+                raise ValueError(f"{name}={value!r} is not a setting of planner {self.planner_class.__name__}")
+        return kwargs
 
-    @abstractmethod
     def train(self) -> None:
-        """What happens between two collection phases (fit the predictor on D)."""
+        """Between two collection phases: fit the predictor on D (``fit_predictor``) and log its errors."""
+        losses = self.fit_predictor()
+        self.logger.record("train/loss", losses[-1])
+        self.logger.record("train/epochs", len(losses))
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/dataset_transitions", self.replay_buffer.n_transitions)
+        for key, value in (self.validation_errors() or {}).items():
+            self.logger.record(f"train/{key}", value)
 
     @property
     def predictor(self) -> Predictor:
@@ -248,9 +276,10 @@ class MPCAlgorithm(BaseAlgorithm):
     def fit_predictor(self) -> list[float]:
         """
         theta <- argmin E_D loss(batch) for ``n_epochs`` passes over D's training samples, by the predictor's own
-        batches and loss. A fit whose loss turns non-finite is undone (parameters and optimizer state as before).
+        batches and loss (with ``early_stopping_patience``: until the held-out loss stops improving, then the best
+        epoch's parameters). A fit whose loss turns non-finite is undone (parameters and optimizer state as before).
 
-        :return: the mean training loss of each epoch
+        :return: the mean training loss of each epoch run
         """
         buffer, policy, predictor = self.replay_buffer, self.policy, self.policy.predictor
         n_samples = predictor.n_training_samples(buffer)
@@ -261,6 +290,7 @@ class MPCAlgorithm(BaseAlgorithm):
         last_good = copy.deepcopy((predictor.state_dict(), policy.optimizer.state_dict()))
         predictor.fit_normalizers(buffer, self._rng)
         n_batches = max(1, -(-n_samples // self.batch_size))
+        stopper = _EarlyStopping(self, self.early_stopping_patience)
         losses = []
         for _ in range(self.n_epochs):
             epoch_loss = th.zeros((), device=self.device)
@@ -278,7 +308,10 @@ class MPCAlgorithm(BaseAlgorithm):
                     f"the predictor's fit diverged (training loss {losses[-1]}); its parameters were restored to "
                     "those before this fit and training stopped. Lower learning_rate."
                 )
-        self._n_updates += self.n_epochs * n_batches
+            if stopper.should_stop():
+                break
+        stopper.restore_best()
+        self._n_updates += len(losses) * n_batches
         policy.set_training_mode(False)
         return losses
 
@@ -436,6 +469,38 @@ class MPCAlgorithm(BaseAlgorithm):
                 f"this model has {self.policy.obs_dim}, {self.policy.act_dim}"
             )
         self.replay_buffer = buffer
+
+
+class _EarlyStopping:
+    """
+    Holdout early stopping of one fit (mbrl-lib's patience): the predictor's loss on a fixed sample of held-out
+    windows after each epoch; stop after ``patience`` epochs without an improvement of 1% of its magnitude, and go
+    back to the best epoch's parameters. Does nothing without ``patience`` or without held-out episodes.
+    """
+
+    def __init__(self, algorithm: "MPCAlgorithm", patience: int | None, n_windows: int = 2048):
+        predictor, buffer = algorithm.policy.predictor, algorithm.replay_buffer
+        self.predictor, self.patience = predictor, patience
+        self.batch = None
+        if patience is not None and buffer.n_windows(1, validation=True) > 0:
+            self.batch = predictor.sample_batch(buffer, n_windows, np.random.default_rng(0), validation=True)
+        self.best_loss, self.best_state, self.epochs_since_best = np.inf, None, 0
+
+    def should_stop(self) -> bool:
+        if self.batch is None:
+            return False
+        with th.no_grad():
+            loss = self.predictor.loss(self.batch).item()
+        if not np.isfinite(self.best_loss) or loss < self.best_loss - 0.01 * abs(self.best_loss):
+            self.best_loss, self.epochs_since_best = loss, 0
+            self.best_state = copy.deepcopy(self.predictor.state_dict())
+            return False
+        self.epochs_since_best += 1
+        return self.epochs_since_best >= self.patience
+
+    def restore_best(self) -> None:
+        if self.best_state is not None and self.epochs_since_best > 0:
+            self.predictor.load_state_dict(self.best_state)
 
 
 def _open_episode(observation: np.ndarray) -> dict[str, list]:

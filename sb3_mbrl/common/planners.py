@@ -12,6 +12,7 @@ by one timestep. The random policy of Algorithm 1 draws from the planner's sampl
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from typing import NamedTuple
 
 import torch as th
 
@@ -118,11 +119,19 @@ def colored_noise(
     return th.fft.irfft(th.complex(real, imaginary), n=n_samples).div_(expected_std)
 
 
+class PlanChoice(NamedTuple):
+    """The plan a planner's last ``optimize`` executes the first action of, and the score it was chosen by."""
+
+    plans: th.Tensor  # (n_envs, horizon, act_dim)
+    scores: th.Tensor  # (n_envs,)
+
+
 class Planner(ABC):
     """
     What every planner provides: ``optimize`` a batched score over plans of ``horizon`` steps, a warm start (its
     ``state``, of ``warm_start_shape``) carried from one timestep to the next and ``shift`` ed in between, and the
-    candidate ``sampler``.
+    candidate ``sampler``. After ``optimize``, ``last_choice`` holds the chosen plans and their scores (what the
+    exploitation gap compares with the realised return).
 
     :param horizon: H, plan length
     :param act_dim: size of an action
@@ -133,6 +142,7 @@ class Planner(ABC):
         self.horizon = check_int("horizon", horizon)
         self.act_dim = act_dim
         self.sampler = sampler
+        self.last_choice: PlanChoice | None = None
 
     @property
     @abstractmethod
@@ -228,7 +238,7 @@ class CEMPlanner(Planner):
             if warm_start_mask is not None:
                 warm_start = th.where(warm_start_mask[:, None, None, None], warm_start, seeded)
             plans = th.cat([warm_start, plans[:, self.n_elites :]], dim=1)
-        elites = top_plans(score_fn, plans, self.n_elites)[0]
+        elites, scores = top_plans(score_fn, plans, self.n_elites)
         for _ in range(self.n_iterations - 1):
             # keep the K best, resample N - K from N(mean, std) of the elites, per step and action dimension
             mean = elites.mean(dim=1, keepdim=True)
@@ -242,7 +252,8 @@ class CEMPlanner(Planner):
                 device=plans.device,
             )
             plans = th.cat([elites, (mean + std * noise).clamp_(-1.0, 1.0)], dim=1)
-            elites = top_plans(score_fn, plans, self.n_elites)[0]
+            elites, scores = top_plans(score_fn, plans, self.n_elites)
+        self.last_choice = PlanChoice(elites[:, 0], scores[:, 0])
         return elites[:, 0, 0], elites
 
 
@@ -353,6 +364,7 @@ class ICEMPlanner(CEMPlanner):
             mean = self.momentum * mean + (1.0 - self.momentum) * elites.mean(dim=1, keepdim=True)
             std = self.momentum * std + (1.0 - self.momentum) * elites.std(dim=1, keepdim=True, correction=0)
             kept = elites[:, : self.n_kept]
+        self.last_choice = PlanChoice(best_plan[:, 0], best_score[:, 0])
         return best_plan[:, 0, 0], th.cat([mean, elites], dim=1)
 
     def _sample(self, mean: th.Tensor, std: th.Tensor, n_plans: int, generator: th.Generator | None) -> th.Tensor:
@@ -423,7 +435,8 @@ class RandomShootingPlanner(Planner):
             if warm_start_mask is not None:
                 warm_start = th.where(warm_start_mask[:, None, None, None], warm_start, plans[:, :1])
             plans = th.cat([warm_start, plans[:, 1:]], dim=1)
-        best = top_plans(score_fn, plans, 1)[0]
+        best, scores = top_plans(score_fn, plans, 1)
+        self.last_choice = PlanChoice(best[:, 0], scores[:, 0])
         return best[:, 0, 0], best
 
 

@@ -1,6 +1,5 @@
 """PCPMPC: on-policy data aggregation with a plan-conditional predictor and CEM-MPC (paper Algorithm 1)."""
 
-import inspect
 from typing import Any, ClassVar
 
 import torch as th
@@ -52,8 +51,9 @@ class PCPMPC(MPCAlgorithm):
         ``"x_progress"``: the paper's sparse objective r^(s_{t+H}) = s~_{t+H}[x_index] - s_t[x_index]
     :param x_index: index of the x coordinate in the observation, for ``objective="x_progress"`` (MuJoCo locomotion
         envs need ``exclude_current_positions_from_observation=False``; then it is 0); the simulator uses qpos[0]
-    :param predictor: the model, ``"pcp"`` (plan-conditional predictor) or ``"mujoco"`` (the simulator, exact), or a
-        ``Predictor`` subclass
+    :param predictor: the model, ``"pcp"`` (plan-conditional predictor), ``"pe_pcp"`` (a probabilistic ensemble of
+        them, planned with by trajectory sampling; ``ensemble_size``, ``n_particles``, ``propagation``... in
+        ``policy_kwargs["predictor_kwargs"]``), ``"mujoco"`` (the simulator, exact), or a ``Predictor`` subclass
     :param planner: the optimiser over plans, ``"cem"`` (the paper's), ``"icem"`` (Pinneri et al. 2020),
         ``"random_shooting"`` (Nagabandi et al. 2017), or a ``Planner`` subclass; settings of its own (iCEM's
         ``noise_beta``...) go in ``policy_kwargs["planner_kwargs"]``
@@ -66,6 +66,8 @@ class PCPMPC(MPCAlgorithm):
     :param learning_rate: AMSGrad learning rate, constant or schedule of the remaining progress
     :param buffer_size: transitions kept in D; the oldest episodes are dropped beyond it
     :param validation_fraction: fraction of episodes held out to measure the validation loss
+    :param early_stopping_patience: end a fit after this many epochs without improvement of the held-out loss and
+        keep its best epoch (None: always ``n_epochs``)
     :param predict_delta: predict s_{t+R} - s_t (the paper predicts the raw state s_{t+R})
     :param policy_kwargs: ``net_arch`` (default ``[256, 256, 256]``; paper nine layers of 1000), ``activation_fn``
         (default SELU, as the paper), ``optimizer_class``, ``optimizer_kwargs``; ``predictor_kwargs`` and
@@ -79,6 +81,7 @@ class PCPMPC(MPCAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[PCPMPCPolicy]]] = {"MlpPolicy": MlpPolicy}
+    planner_arguments: ClassVar[dict[str, str]] = PLANNER_ARGUMENTS
 
     def __init__(
         self,
@@ -102,6 +105,7 @@ class PCPMPC(MPCAlgorithm):
         learning_rate: float | Schedule = 1e-3,
         buffer_size: int = 1_000_000,
         validation_fraction: float = 0.1,
+        early_stopping_patience: int | None = None,
         predict_delta: bool = True,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -134,6 +138,7 @@ class PCPMPC(MPCAlgorithm):
             batch_size=batch_size,
             buffer_size=buffer_size,
             validation_fraction=validation_fraction,
+            early_stopping_patience=early_stopping_patience,
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
@@ -149,24 +154,3 @@ class PCPMPC(MPCAlgorithm):
             return {}
         return {"plan_range": self.plan_range, "horizon": self.horizon, "predict_delta": self.predict_delta}
 
-    def _planner_kwargs(self) -> dict[str, Any]:
-        """The settings above that the planner takes; one it does not take must be left at its default."""
-        accepted = inspect.signature(self.planner_class).parameters
-        defaults = inspect.signature(PCPMPC.__init__).parameters
-        kwargs = {}
-        for planner_name, name in PLANNER_ARGUMENTS.items():
-            value = getattr(self, name)
-            if planner_name in accepted:
-                kwargs[planner_name] = value
-            elif value != defaults[name].default:
-                raise ValueError(f"{name}={value!r} is not a setting of planner {self.planner_class.__name__}")
-        return kwargs
-
-    def train(self) -> None:
-        """Fit f_R on the windows of D: theta <- argmin E_D ||f_R(s_t, a_t..a_{t+R-1}) - s_{t+R}||^2."""
-        losses = self.fit_predictor()
-        self.logger.record("train/loss", losses[-1])
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/dataset_transitions", self.replay_buffer.n_transitions)
-        for key, value in (self.validation_errors() or {}).items():
-            self.logger.record(f"train/{key}", value)
