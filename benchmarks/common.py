@@ -15,6 +15,22 @@ def parse_hyperparams(items: list[str]) -> dict:
     return {key: ast.literal_eval(value) for key, _, value in (item.partition("=") for item in items)}
 
 
+def model_from_config(config: str | Path, env_id: str, **overrides):
+    """A PCPMPC built from the ``env_id`` entry of a zoo hyperparameter file, with ``overrides`` on top."""
+    import yaml
+
+    from sb3_mbrl import PCPMPC
+    from sb3_mbrl.zoo import model_kwargs
+
+    with open(config) as file:
+        entries = yaml.safe_load(file)
+    if env_id not in entries:
+        raise ValueError(f"{config} has no {env_id} entry (it has {sorted(entries)})")
+    kwargs = model_kwargs(entries[env_id])
+    policy_kwargs = {**kwargs.pop("policy_kwargs", {}), **overrides.pop("policy_kwargs", {})}
+    return PCPMPC(env=env_id, **{**kwargs, **overrides}, policy_kwargs=policy_kwargs)
+
+
 def write_rows(path: str | Path, rows: list[dict]) -> None:
     """Write ``rows`` (dicts with the same keys) as a CSV file and say where."""
     with open(path, "w", newline="") as file:

@@ -15,7 +15,10 @@ from tests.conftest import TINY, DiscreteObservationEnv, NonFiniteAfter, WalkToT
         (dict(n_elites=0), r"n_elites must be an int >= 1 and <= n_candidates=50, got 0"),
         (dict(n_elites=51), r"n_elites must be an int >= 1 and <= n_candidates=50, got 51"),
         (dict(objective="speed"), r"objective must be one of \['reward', 'x_progress'\] .*, got 'speed'"),
-        (dict(predictor="gp"), r"predictor must be one of \['mujoco', 'pcp'\] or a Predictor subclass, got 'gp'"),
+        (
+            dict(predictor="gp"),
+            r"predictor must be one of \['mujoco', 'pcp', 'pe_pcp'\] or a Predictor subclass, got 'gp'",
+        ),
         (
             dict(planner="mppi"),
             r"planner must be one of \['cem', 'icem', 'random_shooting'\] or a Planner subclass, got 'mppi'",

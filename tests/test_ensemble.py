@@ -166,8 +166,15 @@ def test_ensemble_pcpmpc_learns_logs_member_errors_and_reloads_to_the_same_actio
 
 def test_pets_learns_with_one_step_members_and_reloads_to_the_same_actions(tmp_path):
     model = PETS(
-        short_swimmer(50), horizon=6, ensemble_size=2, n_particles=2, n_candidates=12, n_elites=3, seed=0,
-        n_random_episodes=2, policy_kwargs=dict(net_arch=[16]),
+        short_swimmer(50),
+        horizon=6,
+        ensemble_size=2,
+        n_particles=2,
+        n_candidates=12,
+        n_elites=3,
+        seed=0,
+        n_random_episodes=2,
+        policy_kwargs=dict(net_arch=[16]),
     )
     model.learn(300)
     assert model.predictor.plan_range == 1 and model.predictor.n_particles == 2

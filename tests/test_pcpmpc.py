@@ -133,7 +133,7 @@ class ExactWalkPredictor(Predictor):
     def __init__(self, obs_dim: int, act_dim: int):
         super().__init__()
 
-    def rollout(self, states, plans):
+    def rollout(self, states, plans, generator=None):
         final = states + 0.1 * plans.sum(dim=1)  # (batch, 1)
         particles = final[:, None] + th.tensor([-0.01, 0.01])[None, :, None]
         return Rollout(particles, th.ones(len(states), 2) * plans.shape[1])

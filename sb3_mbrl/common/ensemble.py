@@ -5,6 +5,7 @@ Gaussian over s_{t+R'} (and the reward sum), planned with by trajectory sampling
 """
 
 import math
+
 import numpy as np
 import torch as th
 from torch import nn
@@ -95,9 +96,7 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
     ):
         self.ensemble_size = check_int("ensemble_size", ensemble_size)
         self.probabilistic = bool(probabilistic)
-        super().__init__(
-            obs_dim, act_dim, plan_range, horizon, net_arch, activation_fn, predict_delta, predict_reward
-        )
+        super().__init__(obs_dim, act_dim, plan_range, horizon, net_arch, activation_fn, predict_delta, predict_reward)
         self.n_particles = check_int("n_particles", n_particles)
         if n_particles % ensemble_size:
             raise ValueError(
@@ -121,7 +120,9 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
             size = hidden
         self.trunk = nn.Sequential(*layers)
         self.mean_head = EnsembleLinear(self.ensemble_size, size, self.output_dim, selu)
-        self.log_var_head = EnsembleLinear(self.ensemble_size, size, self.output_dim, selu) if self.probabilistic else None
+        self.log_var_head = (
+            EnsembleLinear(self.ensemble_size, size, self.output_dim, selu) if self.probabilistic else None
+        )
         self.termination_head = EnsembleLinear(self.ensemble_size, size, 1, selu)
         if self.probabilistic:
             self.max_log_var = nn.Parameter(th.full((self.output_dim,), 0.5))

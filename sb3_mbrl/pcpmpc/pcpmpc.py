@@ -153,4 +153,3 @@ class PCPMPC(MPCAlgorithm):
         if not self.predictor_class.learns:
             return {}
         return {"plan_range": self.plan_range, "horizon": self.horizon, "predict_delta": self.predict_delta}
-
