@@ -31,6 +31,38 @@ def model_from_config(config: str | Path, env_id: str, **overrides):
     return PCPMPC(env=env_id, **{**kwargs, **overrides}, policy_kwargs=policy_kwargs)
 
 
+def add_dataset_arguments(parser: argparse.ArgumentParser, epochs: int, out: str) -> None:
+    """The options of a study of models fitted on one run's dataset (``exploitation_gap.py``, ``fit_schedule.py``)."""
+    parser.add_argument("--env", default="HalfCheetah-v5")
+    parser.add_argument("--dataset", type=Path, required=True, help="a TrajectoryBuffer .pkl (save_replay_buffer)")
+    parser.add_argument("--configs", nargs="+", required=True, help="LABEL=hyperparameter file with an --env entry")
+    parser.add_argument("--epochs", type=int, default=epochs)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=Path(out))
+
+
+def parse_dataset_arguments(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    """Parse them, set torch's threads, make ``--out``; ``args.configs`` becomes ``[(label, path), ...]``."""
+    import torch as th
+
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    args.out.mkdir(parents=True, exist_ok=True)
+    args.configs = [(label, Path(config)) for label, _, config in (item.partition("=") for item in args.configs)]
+    return args
+
+
+def model_on_dataset(config: Path, args: argparse.Namespace, **overrides):
+    """``model_from_config`` for ``args.env`` and ``args.seed``, with ``args.dataset`` as its D and a silent logger."""
+    from stable_baselines3.common.logger import configure
+
+    model = model_from_config(config, args.env, seed=args.seed, **overrides)
+    model.load_replay_buffer(args.dataset)
+    model.set_logger(configure(None, []))
+    return model
+
+
 def write_rows(path: str | Path, rows: list[dict]) -> None:
     """Write ``rows`` (dicts with the same keys) as a CSV file and say where."""
     with open(path, "w", newline="") as file:

@@ -9,16 +9,13 @@ run, with the held-out errors after every epoch (loss, state error, H-step retur
 
 import argparse
 import time
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import torch as th  # noqa: E402
-from stable_baselines3.common.logger import configure  # noqa: E402
 
-from common import model_from_config, write_rows  # noqa: E402
+from common import add_dataset_arguments, model_on_dataset, parse_dataset_arguments, write_rows  # noqa: E402
 
 from sb3_mbrl.common.files import save_figure_atomic  # noqa: E402
 
@@ -27,22 +24,11 @@ METRICS = ("val_state_error", "val_horizon_return_error")
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="HalfCheetah-v5")
-    parser.add_argument("--dataset", type=Path, required=True, help="a TrajectoryBuffer .pkl (save_replay_buffer)")
-    parser.add_argument("--configs", nargs="+", required=True, help="LABEL=hyperparameter file with an --env entry")
-    parser.add_argument("--epochs", type=int, default=30)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=Path("docs/fit_schedule"))
-    args = parser.parse_args()
-    th.set_num_threads(args.threads)
-    args.out.mkdir(parents=True, exist_ok=True)
+    add_dataset_arguments(parser, epochs=30, out="docs/fit_schedule")
+    args = parse_dataset_arguments(parser)
     rows = []
-    for item in args.configs:
-        label, _, config = item.partition("=")
-        model = model_from_config(config, args.env, n_epochs=1, seed=args.seed)
-        model.load_replay_buffer(args.dataset)
-        model.set_logger(configure(None, []))
+    for label, config in args.configs:
+        model = model_on_dataset(config, args, n_epochs=1)
         start = time.perf_counter()
         for epoch in range(1, args.epochs + 1):
             # one epoch per call; the normalisers are refitted on the same D each time (the same statistics)
