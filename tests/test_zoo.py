@@ -134,11 +134,24 @@ def test_ppo_trains_through_the_same_entry_point_with_the_project_v5_entry(tmp_p
     assert dict(saved)["gamma"] == 0.9999  # the re-keyed tuned v4 entry, not the zoo's untuned default
 
 
-def test_optimize_runs_one_tiny_trial(tmp_path):
-    conf = write_config(tmp_path, {"Swimmer-v5": TINY_PCPMPC})
+TINY_PETS = {
+    "policy": "MlpPolicy",
+    "n_timesteps": 150,
+    "n_envs": 1,
+    "n_random_episodes": 1,
+    "policy_kwargs": "dict(net_arch=[16])",
+}
+
+
+@pytest.mark.parametrize("algo, entry", [("pcpmpc", TINY_PCPMPC), ("pets", TINY_PETS)])
+def test_optimize_runs_one_tiny_trial(tmp_path, algo, entry):
+    conf = write_config(tmp_path, {"Swimmer-v5": entry})
     result = zoo(
         "sb3_mbrl.train",
-        *PCPMPC_SWIMMER,
+        "--algo",
+        algo,
+        "--env",
+        "Swimmer-v5",
         "-conf",
         conf,
         "-optimize",
