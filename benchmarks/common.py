@@ -15,8 +15,11 @@ def parse_hyperparams(items: list[str]) -> dict:
     return {key: ast.literal_eval(value) for key, _, value in (item.partition("=") for item in items)}
 
 
-def model_from_config(config: str | Path, env_id: str, **overrides):
-    """A PCPMPC built from the ``env_id`` entry of a zoo hyperparameter file, with ``overrides`` on top."""
+def model_from_config(config: str | Path, env_id: str, algorithm=None, env=None, **overrides):
+    """
+    An MPC algorithm (default PCPMPC) built from the ``env_id`` entry of a zoo hyperparameter file, on ``env``
+    (default: ``env_id``), with ``overrides`` on top (``policy_kwargs`` merged).
+    """
     import yaml
 
     from sb3_mbrl import PCPMPC
@@ -27,8 +30,10 @@ def model_from_config(config: str | Path, env_id: str, **overrides):
     if env_id not in entries:
         raise ValueError(f"{config} has no {env_id} entry (it has {sorted(entries)})")
     kwargs = model_kwargs(entries[env_id])
+    kwargs.pop("n_timesteps", None)
     policy_kwargs = {**kwargs.pop("policy_kwargs", {}), **overrides.pop("policy_kwargs", {})}
-    return PCPMPC(env=env_id, **{**kwargs, **overrides}, policy_kwargs=policy_kwargs)
+    algorithm = algorithm or PCPMPC
+    return algorithm(env=env or env_id, **{**kwargs, **overrides}, policy_kwargs=policy_kwargs)
 
 
 def add_dataset_arguments(parser: argparse.ArgumentParser, epochs: int, out: str) -> None:
