@@ -1,4 +1,4 @@
-"""rl-zoo3's ``enjoy`` with PCPMPC registered and this project's hyperparameters:
+"""rl-zoo3's ``enjoy`` with PCPMPC and PETS registered and this project's hyperparameters:
 
 python -m sb3_mbrl.enjoy --algo pcpmpc --env Swimmer-v5 -f logs/
 """
