@@ -230,19 +230,22 @@ def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
     (conf_dir / "pcpmpc.yml").write_text(yaml.safe_dump({"Swimmer-v5": TINY_PCPMPC}))
     ppo = {"policy": "MlpPolicy", "n_timesteps": 200, "n_steps": 64, "batch_size": 64}
     (conf_dir / "ppo.yml").write_text(yaml.safe_dump({"Swimmer-v5": ppo}))
-    argv = ["--env", "Swimmer-v5", "--n-timesteps", "128", "--seeds", "1", "--first-seed", "1", "--eval-freq", "64"]
+    pets = {**TINY_PETS, "horizon": 5, "ensemble_size": 2, "n_particles": 2, "n_candidates": 8, "n_elites": 2}
+    (conf_dir / "pets.yml").write_text(yaml.safe_dump({"Swimmer-v5": pets}))
+    argv = ["--env", "Swimmer-v5", "--algos", "pcpmpc", "pets", "ppo", "--n-timesteps", "128", "--seeds", "1"]
+    argv += ["--first-seed", "1", "--eval-freq", "64"]
     argv += ["--eval-episodes", "2", "--n-eval-envs", "2", "--env-kwargs", "max_episode_steps:30"]
     argv += ["-f", str(tmp_path / "logs"), "--out", str(tmp_path / "out"), "--conf-dir", str(conf_dir)]
     rows = compare.main(argv)
-    assert [row["algo"] for row in rows] == ["pcpmpc", "ppo"] and all(row["env_steps"] >= 128 for row in rows)
+    assert [row["algo"] for row in rows] == ["pcpmpc", "pets", "ppo"] and all(row["env_steps"] >= 128 for row in rows)
     assert (tmp_path / "out" / "compare.png").exists()
     assert "| pcpmpc | 1 |" in (tmp_path / "out" / "compare.md").read_text()
-    for algo in ("pcpmpc", "ppo"):  # seed 1 only, both eval episodes at every evaluation
+    for algo in ("pcpmpc", "pets", "ppo"):  # seed 1 only, both eval episodes at every evaluation
         evaluations = np.load(compare.run_dir(tmp_path / "logs", algo, "Swimmer-v5", 1) / "evaluations.npz")
         assert evaluations["results"].shape[1] == 2 and evaluations["ep_lengths"].min() == 30
     capsys.readouterr()
     compare.main(argv)
-    assert capsys.readouterr().out.count("reusing") == 2
+    assert capsys.readouterr().out.count("reusing") == 3
 
 
 def test_tensorboard_gets_losses_horizon_error_planning_time_and_return(tmp_path):

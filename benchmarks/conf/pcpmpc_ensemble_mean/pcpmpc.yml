@@ -1,0 +1,14 @@
+# PCPMPC with the probabilistic ensemble PCP (issue 11), for `python -m sb3_mbrl.compare --conf-dir
+# benchmarks/conf/pcpmpc_ensemble_mean`: the HalfCheetah-v5 entry of hyperparams/pcpmpc.yml (R=5, H=20, iCEM N=59,
+# noise_beta 0.25) with predictor 'pe_pcp': 5 Gaussian members on bootstrap resamples of D, 5 particles per plan
+# (one per member, TS-inf), each particle following its member's mean (sample=False: no draws from the Gaussians).
+HalfCheetah-v5:
+  policy: 'MlpPolicy'
+  n_timesteps: !!float 1e5
+  n_envs: 4
+  plan_range: 5
+  horizon: 20
+  planner: 'icem'
+  n_candidates: 59
+  predictor: 'pe_pcp'
+  policy_kwargs: "dict(planner_kwargs=dict(noise_beta=0.25), predictor_kwargs=dict(ensemble_size=5, n_particles=5, propagation='ts_inf', sample=False))"
