@@ -6,7 +6,9 @@ episodes), then ``compare.png`` and ``compare.md`` are written from the zoo's ow
 
     python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc pets ppo --n-timesteps 200000 --seeds 3
 
-A finished (algo, seed) run (its final model saved) is reused on rerun; an unfinished one is started again.
+A finished (algo, seed) run (its final model saved) is reused on rerun, when its budget is ``--n-timesteps``; an
+unfinished one is started again. ``--report`` trains nothing and draws the finished runs under ``-f`` as they are
+(seeds and budgets run as separate processes, an algo measured at a smaller budget).
 """
 
 import argparse
@@ -37,10 +39,21 @@ def run_dir(root: Path, algo: str, env_id: str, seed: int) -> Path:
     return seed_folder(root, algo, seed) / algo / f"{env_id}_1"
 
 
+def finished(folder: Path, env_id: str) -> bool:
+    """Whether the run in ``folder`` ended (its final model and ``wall_clock.json`` are there)."""
+    return (folder / f"{env_id}.zip").exists() and (folder / "wall_clock.json").exists()
+
+
 def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
     """Train (algo, seed) through the zoo unless a finished run is there; returns the run folder."""
     folder = run_dir(args.log_folder, algo, args.env, seed)
-    if (folder / f"{args.env}.zip").exists() and (folder / "wall_clock.json").exists():
+    if finished(folder, args.env):
+        budget = json.loads((folder / "wall_clock.json").read_text()).get("n_timesteps", args.n_timesteps)
+        if budget != args.n_timesteps:
+            raise ValueError(
+                f"{folder} holds a finished run of {budget} env steps, not --n-timesteps {args.n_timesteps}: give "
+                "another -f folder, or --report to draw the finished runs as they are"
+            )
         print(f"{algo} seed {seed}: reusing {folder}")
         return folder
     log_folder = seed_folder(args.log_folder, algo, seed)
@@ -58,7 +71,8 @@ def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
     print(f"{algo} seed {seed}: {' '.join(command[1:])}", flush=True)
     start = time.perf_counter()
     subprocess.run(command, check=True)
-    write_atomic(folder / "wall_clock.json", json.dumps({"wall_s": time.perf_counter() - start}))  # marks it finished
+    record = {"wall_s": time.perf_counter() - start, "n_timesteps": args.n_timesteps}
+    write_atomic(folder / "wall_clock.json", json.dumps(record))  # marks it finished
     return folder
 
 
@@ -110,8 +124,13 @@ def write_markdown(rows: list[dict], path: Path, args: argparse.Namespace) -> No
         f"# {args.env}: {', '.join(args.algos)} side by side",
         "",
         (
-            f"Each algo trained by `python -m sb3_mbrl.train` for {args.n_timesteps} env steps, seeds"
-            f" {args.first_seed}..{args.first_seed + args.seeds - 1}; evaluation every {args.eval_freq} env steps,"
+            (
+                "The finished runs under `-f` (`--report`), each algo trained by `python -m sb3_mbrl.train` for the env"
+                " steps in its row"
+                if args.report
+                else f"Each algo trained by `python -m sb3_mbrl.train` for {args.n_timesteps} env steps"
+            )
+            + f", seeds {args.first_seed}..{args.first_seed + args.seeds - 1}; evaluation every {args.eval_freq} env steps,"
             f" {args.eval_episodes} deterministic episodes on {args.n_eval_envs} eval env(s) (the zoo's EvalCallback)."
             " Mean ± std over seeds."
         ),
@@ -186,6 +205,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, default=Path("docs/compare"), help="compare.png and compare.md go here")
     parser.add_argument("--conf-dir", type=Path, default=None, help="<algo>.yml here replace the project's files")
     parser.add_argument("--env-kwargs", nargs="*", default=[], help="passed to the zoo, e.g. max_episode_steps:200")
+    parser.add_argument(
+        "--report",
+        action="store_true",
+        help="train nothing: draw and tabulate the finished runs under -f (whatever their budget), skip the others",
+    )
     args = parser.parse_args(argv)
     if args.n_eval_envs is None:
         args.n_eval_envs = args.eval_episodes
@@ -200,7 +224,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> list[dict]:
     args = parse_args(argv)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    runs = {algo: [load_run(train(args, algo, seed)) for seed in seeds] for algo in args.algos}
+    if args.report:
+        folders = {algo: [run_dir(args.log_folder, algo, args.env, seed) for seed in seeds] for algo in args.algos}
+        runs = {
+            algo: [load_run(folder) for folder in algo_folders if finished(folder, args.env)]
+            for algo, algo_folders in folders.items()
+        }
+        runs = {algo: algo_runs for algo, algo_runs in runs.items() if algo_runs}
+        if not runs:
+            raise SystemExit(f"--report: no finished run of {args.algos} under {args.log_folder}")
+    else:
+        runs = {algo: [load_run(train(args, algo, seed)) for seed in seeds] for algo in args.algos}
     args.out.mkdir(parents=True, exist_ok=True)
     rows = summarize(runs)
     write_markdown(rows, args.out / "compare.md", args)

@@ -246,6 +246,13 @@ def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
     capsys.readouterr()
     compare.main(argv)
     assert capsys.readouterr().out.count("reusing") == 3
+    longer = [*argv]
+    longer[longer.index("--n-timesteps") + 1] = "256"
+    with pytest.raises(ValueError, match="holds a finished run of 128 env steps, not --n-timesteps 256"):
+        compare.main(longer)
+    # --report draws the finished runs whatever the asked budget, and skips seeds that never ran
+    reported = compare.main([*longer, "--report", "--seeds", "2", "--first-seed", "0"])
+    assert [(row["algo"], row["seeds"]) for row in reported] == [("pcpmpc", 1), ("pets", 1), ("ppo", 1)]
 
 
 def test_tensorboard_gets_losses_horizon_error_planning_time_and_return(tmp_path):
