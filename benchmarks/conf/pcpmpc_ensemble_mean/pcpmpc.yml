@@ -2,6 +2,7 @@
 # benchmarks/conf/pcpmpc_ensemble_mean`: the HalfCheetah-v5 entry of hyperparams/pcpmpc.yml (R=5, H=20, iCEM N=59,
 # noise_beta 0.25) with predictor 'pe_pcp': 5 Gaussian members on bootstrap resamples of D, 5 particles per plan
 # (one per member, TS-inf), each particle following its member's mean (sample=False: no draws from the Gaussians).
+# The best ensemble configuration of issue 11 (README, "The ensemble PCP, PETS and PPO on HalfCheetah-v5").
 HalfCheetah-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 1e5
@@ -12,3 +13,14 @@ HalfCheetah-v5:
   n_candidates: 59
   predictor: 'pe_pcp'
   policy_kwargs: "dict(planner_kwargs=dict(noise_beta=0.25), predictor_kwargs=dict(ensemble_size=5, n_particles=5, propagation='ts_inf', sample=False))"
+
+# Swimmer-v5's entry of hyperparams/pcpmpc.yml (R=50, H=100, the paper's CEM) with the same ensemble (not run: see
+# the README, "Swimmer-v5 at 200k: not run")
+Swimmer-v5:
+  policy: 'MlpPolicy'
+  n_timesteps: !!float 2e5
+  n_envs: 4
+  plan_range: 50
+  horizon: 100
+  predictor: 'pe_pcp'
+  policy_kwargs: "dict(predictor_kwargs=dict(ensemble_size=5, n_particles=5, propagation='ts_inf', sample=False))"
