@@ -160,7 +160,10 @@ def plot(runs: dict[str, list[Run]], path: Path, env_id: str, episode_window: in
         n_evals = min(len(run.eval_steps) for run in seeds)
         steps = seeds[0].eval_steps[:n_evals]
         returns = np.stack([run.eval_returns[:n_evals] for run in seeds])
-        by_steps.plot(steps, returns.mean(axis=0), color=f"C{index}", label=f"{algo} (mean of {len(seeds)} seeds)")
+        label = f"{algo} (mean of {len(seeds)} seeds)"
+        by_steps.plot(
+            steps, returns.mean(axis=0), "o-", color=f"C{index}", markersize=3, label=label
+        )  # one eval: a dot
         by_steps.fill_between(steps, returns.min(axis=0), returns.max(axis=0), color=f"C{index}", alpha=0.2)
         for seed_index, run in enumerate(seeds):
             window = min(episode_window, len(run.train_returns))  # a short run still gets its line
