@@ -1,9 +1,9 @@
 """The loop every MPC algorithm shares: on-policy data aggregation (paper Algorithm 1) around a predictor and a planner.
 
 ``MPCAlgorithm`` owns ``learn``, episode collection, the trajectory dataset D, the fit of a learned predictor (with
-its rollback on divergence), logging and saving, as SB3's ``OffPolicyAlgorithm`` does for SAC and TD3. A subclass
-says which predictor and planner settings its hyperparameters make (``_predictor_kwargs``, ``_planner_kwargs``) and
-what one ``train()`` does.
+its rollback on divergence and optional holdout early stopping), ``train()`` (fit and log), logging and saving, as
+SB3's ``OffPolicyAlgorithm`` does for SAC and TD3. A subclass (PCPMPC, PETS) says which predictor settings its
+hyperparameters make (``_predictor_kwargs``) and which of its attributes set the planner's (``planner_arguments``).
 """
 
 import copy
