@@ -206,8 +206,7 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
             next_states, reward_sums, termination = self(
                 grouped, chunk.reshape(self.ensemble_size, -1, *chunk.shape[1:]), generator=generator
             )
-            particles = th.empty_like(particles)
-            particles[order] = next_states.reshape(n_rows, self.obs_dim)
+            particles = _ungroup(next_states, order)
             if reward_sums is not None:
                 reward_sums = _ungroup(reward_sums, order)
                 if alive is not None:
@@ -310,7 +309,7 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
 
 
 def _ungroup(values: th.Tensor, order: th.Tensor) -> th.Tensor:
-    """Member-grouped ``(ensemble_size, n_rows / ensemble_size)`` values back to row order ``(n_rows,)``."""
-    flat = th.empty(order.shape[0], dtype=values.dtype, device=values.device)
-    flat[order] = values.reshape(-1)
+    """Member-grouped ``(ensemble_size, n_rows / ensemble_size, ...)`` values back to row order ``(n_rows, ...)``."""
+    flat = values.new_empty(order.shape[0], *values.shape[2:])
+    flat[order] = values.reshape(order.shape[0], *values.shape[2:])
     return flat

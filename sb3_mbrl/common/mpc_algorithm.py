@@ -35,6 +35,15 @@ from sb3_mbrl.common.predictors import Predictor
 
 SelfMPCAlgorithm = TypeVar("SelfMPCAlgorithm", bound="MPCAlgorithm")
 
+# planner constructor argument -> the algorithm's argument that sets it (PCPMPC's and PETS's names)
+PLANNER_ARGUMENTS = {
+    "horizon": "horizon",
+    "n_candidates": "n_candidates",
+    "n_elites": "n_elites",
+    "n_iterations": "cem_iterations",
+    "candidate_std": "candidate_std",
+}
+
 
 class MPCAlgorithm(BaseAlgorithm):
     """
@@ -67,7 +76,7 @@ class MPCAlgorithm(BaseAlgorithm):
     # learn(total_timesteps=None) trains this many env steps
     default_total_timesteps: ClassVar[int] = 50_000
     # planner constructor argument -> the algorithm's attribute that sets it (see ``_planner_kwargs``)
-    planner_arguments: ClassVar[dict[str, str]] = {}
+    planner_arguments: ClassVar[dict[str, str]] = PLANNER_ARGUMENTS
 
     def __init__(
         self,

@@ -26,10 +26,10 @@ from tqdm.auto import tqdm
 
 from sb3_mbrl import PCPMPC
 from sb3_mbrl.common.files import save_figure_atomic, write_atomic
+from sb3_mbrl.common.mpc_algorithm import PLANNER_ARGUMENTS
 from sb3_mbrl.common.planners import PLANNERS, resolve_planner
 from sb3_mbrl.common.reference import PAPER_HORIZON_RETURNS, PAPER_PLANNER_CEILINGS, env_family
 from sb3_mbrl.common.simulator import PhysicsStateObservation
-from sb3_mbrl.pcpmpc.pcpmpc import PLANNER_ARGUMENTS
 
 CSV_FIELDS = [
     "env",

@@ -11,16 +11,6 @@ from sb3_mbrl.common.predictors import Predictor
 from sb3_mbrl.pcpmpc.policies import MlpPolicy, PCPMPCPolicy
 
 
-# planner constructor argument -> the PCPMPC argument that sets it
-PLANNER_ARGUMENTS = {
-    "horizon": "horizon",
-    "n_candidates": "n_candidates",
-    "n_elites": "n_elites",
-    "n_iterations": "cem_iterations",
-    "candidate_std": "candidate_std",
-}
-
-
 class PCPMPC(MPCAlgorithm):
     """
     Plan-conditional predictor with CEM model-predictive control, trained by on-policy data aggregation
@@ -81,7 +71,6 @@ class PCPMPC(MPCAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[PCPMPCPolicy]]] = {"MlpPolicy": MlpPolicy}
-    planner_arguments: ClassVar[dict[str, str]] = PLANNER_ARGUMENTS
 
     def __init__(
         self,

@@ -8,7 +8,6 @@ from torch import nn
 
 from sb3_mbrl.common.mpc_algorithm import MPCAlgorithm
 from sb3_mbrl.common.planners import Planner
-from sb3_mbrl.pcpmpc.pcpmpc import PLANNER_ARGUMENTS
 from sb3_mbrl.pets.policies import MlpPolicy, PETSPolicy
 
 
@@ -62,7 +61,6 @@ class PETS(MPCAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[PETSPolicy]]] = {"MlpPolicy": MlpPolicy}
-    planner_arguments: ClassVar[dict[str, str]] = PLANNER_ARGUMENTS
 
     def __init__(
         self,
