@@ -25,6 +25,25 @@ class WindowSamples(NamedTuple):
     terminations: np.ndarray
 
 
+class SequenceSamples(NamedTuple):
+    """A batch of state sequences s_t..s_{t+L} under the actions taken (BPTT's training data), numpy arrays.
+
+    A sequence that would run past its episode's end is cut there: the steps after it are padding, ``mask`` False.
+
+    :param states: s_t..s_{t+L}, ``(batch, L + 1, obs_dim)``
+    :param actions: a_t..a_{t+L-1}, ``(batch, L, act_dim)``
+    :param rewards: r_t..r_{t+L-1}, ``(batch, L)``
+    :param mask: True where step k of the sequence lies inside its episode, ``(batch, L)``
+    :param terminations: 1.0 at the step whose next state is the episode's terminal state, else 0.0, ``(batch, L)``
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    mask: np.ndarray
+    terminations: np.ndarray
+
+
 class _FlatSplit(NamedTuple):
     # Episode e occupies slots [starts[e], starts[e] + lengths[e]] of ``states`` (lengths[e] + 1 states, the last one
     # is the terminal or truncation observation); actions[i] / rewards[i] belong to the transition leaving states[i],
@@ -222,6 +241,42 @@ class TrajectoryBuffer:
             next_states=flat.states[ends],
             reward_sums=(flat.reward_cumsum[ends] - flat.reward_cumsum[starts]).astype(np.float32),
             terminations=(flat.terminated[episodes] & (ends == episode_ends)).astype(np.float32),
+        )
+
+    def sample_sequences(
+        self, batch_size: int, length: int, rng: np.random.Generator, validation: bool = False
+    ) -> SequenceSamples:
+        """
+        Sequences of ``length`` steps starting at transitions drawn uniformly among the split's transitions; one that
+        starts fewer than ``length`` steps before its episode's end is cut there (``mask``).
+
+        :return: the batch, ``states`` ``(batch_size, length + 1, obs_dim)``
+        """
+        if length < 1:
+            raise ValueError(f"length must be >= 1 step, got {length}")
+        flat = self._flat(validation)
+        total = int(flat.lengths.sum())
+        if total == 0:
+            split = "validation" if validation else "training"
+            raise ValueError(f"no {split} transition in D; collect more data first")
+        cumulative = np.cumsum(flat.lengths)
+        draw = rng.integers(total, size=batch_size)
+        episodes = np.searchsorted(cumulative, draw, side="right")
+        starts = flat.starts[episodes] + draw - (cumulative[episodes] - flat.lengths[episodes])
+        episode_ends = flat.starts[episodes] + flat.lengths[episodes]
+        steps = np.arange(length)
+        mask = starts[:, None] + steps[None, :] < episode_ends[:, None]
+        # padding steps repeat the episode's last state (and its zero action)
+        state_index = np.minimum(starts[:, None] + np.arange(length + 1)[None, :], episode_ends[:, None])
+        action_index = state_index[:, :-1]
+        rewards = (flat.reward_cumsum[action_index + 1] - flat.reward_cumsum[action_index]) * mask
+        terminations = flat.terminated[episodes][:, None] & (action_index + 1 == episode_ends[:, None]) & mask
+        return SequenceSamples(
+            states=flat.states[state_index],
+            actions=flat.actions[action_index] * mask[..., None],
+            rewards=rewards.astype(np.float32),
+            mask=mask,
+            terminations=terminations.astype(np.float32),
         )
 
     def __getstate__(self) -> dict:

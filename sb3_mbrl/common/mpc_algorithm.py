@@ -304,11 +304,9 @@ class MPCAlgorithm(BaseAlgorithm):
         for _ in range(self.n_epochs):
             epoch_loss = th.zeros((), device=self.device)
             for _ in range(n_batches):
-                loss = predictor.loss(predictor.sample_batch(buffer, self.batch_size, self._rng))
-                policy.optimizer.zero_grad()
-                loss.backward()
-                policy.optimizer.step()
-                epoch_loss += loss.detach()
+                epoch_loss += predictor.gradient_step(
+                    predictor.sample_batch(buffer, self.batch_size, self._rng), policy.optimizer
+                )
             losses.append(epoch_loss.item() / n_batches)
             if not np.isfinite(losses[-1]):
                 predictor.load_state_dict(last_good[0])

@@ -15,13 +15,16 @@ from sb3_mbrl.common.ensemble import ProbabilisticEnsemblePCP
 from sb3_mbrl.common.objectives import OBJECTIVES, Objective
 from sb3_mbrl.common.planners import Planner, resolve_planner
 from sb3_mbrl.common.predictors import PlanConditionalPredictor, Predictor, scale_action
+from sb3_mbrl.common.recurrent import RecurrentPredictor
 from sb3_mbrl.common.simulator import MujocoPredictor
 
 # predictor="name" -> class, as SB3's policy_aliases. "pcp": the learned f_R (R=1: the ACP); "pe_pcp": a probabilistic
-# ensemble of them (R=1: PETS's model); "mujoco": the simulator itself, MJC (paper 3.2), which needs no learning
+# ensemble of them (R=1: PETS's model); "rnn": the ACP's network trained by BPTT (paper 3.3); "mujoco": the simulator
+# itself, MJC (paper 3.2), which needs no learning
 PREDICTORS: dict[str, type[Predictor]] = {
     "pcp": PlanConditionalPredictor,
     "pe_pcp": ProbabilisticEnsemblePCP,
+    "rnn": RecurrentPredictor,
     "mujoco": MujocoPredictor,
 }
 

@@ -48,6 +48,8 @@ class Predictor(nn.Module, ABC):
 
     # whether there is anything to fit
     learns: ClassVar[bool] = True
+    # the fit clips the gradient's norm to this (None: no clipping)
+    max_grad_norm: float | None = None
     # index of the x coordinate in the states the model rolls out, where the model knows it (None: the user's x_index)
     own_x_index: ClassVar[int | None] = None
     # dtype of the observations the model plans from
@@ -93,6 +95,19 @@ class Predictor(nn.Module, ABC):
     def loss(self, batch: Batch) -> th.Tensor:
         """Scalar training loss on a batch of ``sample_batch``."""
         raise NotImplementedError(f"{type(self).__name__} does not learn")
+
+    def gradient_step(self, batch: Batch, optimizer: th.optim.Optimizer) -> th.Tensor:
+        """One optimiser step on the loss of ``batch`` (gradients clipped to ``max_grad_norm`` where set).
+
+        :return: the batch's loss, detached
+        """
+        loss = self.loss(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        if self.max_grad_norm is not None:
+            nn.utils.clip_grad_norm_(self.parameters(), self.max_grad_norm)
+        optimizer.step()
+        return loss.detach()
 
     def validation_errors(self, buffer: TrajectoryBuffer) -> dict[str, float] | None:
         """Errors on held-out episodes of D (None when there are none)."""
@@ -363,7 +378,7 @@ class PlanConditionalPredictor(Predictor):
         states, actions, n_steps, next_states, _, _ = windows
         predicted_states, _, _ = self(states, actions, n_steps)
         errors = {
-            "val_loss": self.loss(windows).item(),
+            "val_loss": self.loss(self.sample_batch(buffer, n_windows, np.random.default_rng(0), validation=True)).item(),
             "val_state_error": self._scaled_error(predicted_states, next_states),
         }
         if buffer.n_windows(self.horizon, validation=True, include_terminal=False) > 0:
