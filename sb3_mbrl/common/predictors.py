@@ -162,6 +162,9 @@ class PlanConditionalPredictor(Predictor):
     :param activation_fn: activation between layers (paper: SELU)
     :param predict_delta: predict the change of state instead of the raw next state
     :param predict_reward: also predict the summed reward of the window
+    :param intermediate_lengths: the R' it trains on: ``"horizon"``, those F_H asks for (R, and H mod R);
+        ``"all"``, every R' in 1..R (R in half the windows, the others alike), so that F_k predicts every k steps
+        ahead (the model study's error against steps into the future)
     """
 
     def __init__(
@@ -174,8 +177,12 @@ class PlanConditionalPredictor(Predictor):
         activation_fn: type[nn.Module] = nn.SELU,
         predict_delta: bool = True,
         predict_reward: bool = True,
+        intermediate_lengths: str = "horizon",
     ):
         super().__init__()
+        if intermediate_lengths not in ("horizon", "all"):
+            raise ValueError(f"intermediate_lengths must be 'horizon' or 'all', got {intermediate_lengths!r}")
+        self.intermediate_lengths = intermediate_lengths
         self.obs_dim = obs_dim
         self.act_dim = act_dim
         self.plan_range = check_int("plan_range", plan_range)
@@ -207,7 +214,12 @@ class PlanConditionalPredictor(Predictor):
 
     @property
     def window_lengths(self) -> list[int]:
-        """R' values F_H asks for: R, and H mod R for the last chunk when R does not divide H."""
+        """
+        R' values to train on, each drawn alike: those F_H asks for, R and H mod R for the last chunk when R does not
+        divide H; with ``intermediate_lengths="all"`` R (R - 1 times) and every R' in 1..R-1.
+        """
+        if self.intermediate_lengths == "all":
+            return [self.plan_range] * (self.plan_range - 1) + list(range(1, self.plan_range)) or [1]
         lengths = [self.plan_range]
         if self.horizon % self.plan_range:
             lengths.append(self.horizon % self.plan_range)

@@ -1,0 +1,238 @@
+"""
+Long-range prediction accuracy on a fixed dataset (paper 3.3, Fig. 5): ACP, RNN and PCPs trained on the same PPO
+trajectories, their errors on held-out episodes against steps into the future, and their cost.
+
+    python -m sb3_mbrl.experiments.prediction_accuracy --env Swimmer-v5
+
+1. The dataset (``sb3_mbrl.experiments.ppo_dataset``): PPO trained by the zoo harness with checkpoints, each
+   checkpoint's trajectories recorded; episodes split into training and validation ones.
+2. Every model (``--models``: ``acp`` = f_1 trained on one-step windows, ``rnn`` = the same network trained by BPTT
+   over up to ``--bptt-steps``, ``pcpR`` = f_R trained on windows of every R' in 1..R) gets the same network, the
+   same optimiser (AMSGrad) and the same number of gradient steps of the same batch size on the training episodes.
+3. On windows of the validation episodes: the absolute error of the predicted distance travelled (x_{t+k} - x_t;
+   the prediction is read off the predicted return, see ``ppo_dataset``) and the state error (mean squared, in units
+   of each dimension's std), for k = 1..``--max-steps``; and the cost of predicting ``--max-steps`` steps for
+   ``--cost-plans`` plans with each model (ms, best of 3, one torch thread, side by side; network applications).
+
+Each stage is kept under ``-f`` and reused on rerun (PPO run, ``dataset.pkl``, ``models/<name>.pt``); the CSVs and
+the PNG go to ``--out``.
+"""
+
+import argparse
+import csv
+import os
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from torch import nn
+from tqdm.auto import tqdm
+
+from sb3_mbrl.common.files import save_figure_atomic, write_atomic
+from sb3_mbrl.common.predictors import PlanConditionalPredictor
+from sb3_mbrl.common.recurrent import RecurrentPredictor
+from sb3_mbrl.experiments.ppo_dataset import PPODataset, XProgress, load_or_build, predict_every_step, validation_windows
+
+MODEL_NAME = re.compile(r"^(acp|rnn|pcp(\d+))$")
+LABELS = {"acp": "ACP (R=1)", "rnn": "RNN (BPTT)"}
+
+
+def make_predictor(name: str, obs_dim: int, act_dim: int, args: argparse.Namespace) -> PlanConditionalPredictor:
+    """A fresh model of ``--models``' ``name``, its initial weights drawn from ``--seed``."""
+    match = MODEL_NAME.match(name)
+    if match is None:
+        raise ValueError(f"--models: {name!r} is not acp, rnn or pcpR (R an int, e.g. pcp50)")
+    th.manual_seed(args.seed)
+    network = dict(net_arch=args.net_arch, activation_fn=nn.SELU, horizon=args.max_steps)
+    if name == "rnn":
+        curriculum = int(args.curriculum_fraction * args.gradient_steps)
+        return RecurrentPredictor(
+            obs_dim, act_dim, bptt_steps=args.bptt_steps, curriculum_updates=curriculum, **network
+        )
+    plan_range = 1 if name == "acp" else int(match.group(2))
+    return PlanConditionalPredictor(obs_dim, act_dim, plan_range=plan_range, intermediate_lengths="all", **network)
+
+
+def label(name: str) -> str:
+    return LABELS.get(name, f"PCP (R={name[3:]})")
+
+
+def train(predictor: PlanConditionalPredictor, dataset: PPODataset, args: argparse.Namespace, name: str) -> list[float]:
+    """``--gradient-steps`` AMSGrad steps of ``--batch-size`` on the training episodes; the loss every 100 steps."""
+    rng = np.random.default_rng(args.seed)
+    predictor.fit_normalizers(dataset.buffer, rng)
+    optimizer = th.optim.Adam(predictor.parameters(), lr=args.learning_rate, amsgrad=True)
+    losses, running = [], 0.0
+    for step in tqdm(range(1, args.gradient_steps + 1), desc=f"training {name}", mininterval=5):
+        running += predictor.gradient_step(predictor.sample_batch(dataset.buffer, args.batch_size, rng), optimizer)
+        if step % 100 == 0:
+            losses.append(float(running) / 100)
+            running = 0.0
+    return losses
+
+
+def trained(name: str, dataset: PPODataset, args: argparse.Namespace) -> PlanConditionalPredictor:
+    """The model ``name``, trained once and kept in ``-f/models/<name>.pt`` (with its settings and wall-clock)."""
+    obs_dim, act_dim = dataset.buffer.obs_dim, dataset.buffer.act_dim
+    predictor = make_predictor(name, obs_dim, act_dim, args)
+    path = args.log_folder / "models" / f"{name}.pt"
+    settings = {key: getattr(args, key) for key in ("gradient_steps", "batch_size", "learning_rate", "net_arch", "seed")}
+    settings.update(bptt_steps=args.bptt_steps, curriculum_fraction=args.curriculum_fraction)
+    if path.exists():
+        saved = th.load(path, weights_only=False)
+        if saved["settings"] == settings:
+            predictor.load_state_dict(saved["state_dict"])
+            predictor.train_seconds = saved["train_seconds"]
+            return predictor.eval()
+        print(f"{path} was trained with other settings ({saved['settings']}); training {name} again")
+    start = time.perf_counter()
+    losses = train(predictor, dataset, args, name)
+    record = dict(state_dict=predictor.state_dict(), settings=settings, losses=losses)
+    record["train_seconds"] = predictor.train_seconds = time.perf_counter() - start
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    th.save(record, temporary)
+    temporary.replace(path)
+    return predictor.eval()
+
+
+def errors_by_step(
+    predictor: PlanConditionalPredictor, windows: tuple, x_progress: XProgress, state_std: th.Tensor
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean |predicted - true x progress| and state error (squared, units of std) at k = 1..K, ``(K,)`` each."""
+    states, actions, xs = (th.as_tensor(array) for array in windows)
+    predicted_states, predicted_returns = predict_every_step(predictor, states[:, 0], actions)
+    n_steps = actions.shape[1]
+    control = (actions**2).sum(dim=-1).cumsum(dim=1)  # sum of ||a||^2 over the first k actions, (batch, K)
+    predicted_x = x_progress.dt / x_progress.forward_weight * (predicted_returns + x_progress.ctrl_weight * control)
+    x_errors = (predicted_x - (xs[:, 1:] - xs[:, :1])).abs().mean(dim=0)
+    state_errors = ((predicted_states - states[:, 1:]) / state_std).pow(2).mean(dim=(0, 2))
+    assert x_errors.shape == (n_steps,)
+    return x_errors.numpy(), state_errors.numpy()
+
+
+@th.no_grad()
+def prediction_cost(predictor: PlanConditionalPredictor, obs_dim: int, args: argparse.Namespace) -> dict:
+    """ms to predict ``--max-steps`` steps for ``--cost-plans`` plans (F_H's rollout, best of 3) and applications."""
+    states = th.randn(args.cost_plans, obs_dim)
+    plans = th.rand(args.cost_plans, args.max_steps, predictor.act_dim) * 2 - 1
+    predictor.rollout(states, plans)  # warm-up
+    times = []
+    for _ in range(3):
+        start = time.perf_counter()
+        predictor.rollout(states, plans)
+        times.append(time.perf_counter() - start)
+    return {"ms": 1000 * min(times), "applications": -(-args.max_steps // predictor.plan_range)}
+
+
+def plot(rows: list[dict], cost: dict[str, dict], path: Path, args: argparse.Namespace, dataset: PPODataset) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (x_axis, state_axis, cost_axis) = plt.subplots(1, 3, figsize=(15, 4.5))
+    for index, name in enumerate(args.models):
+        model_rows = [row for row in rows if row["model"] == name]
+        steps = [row["step"] for row in model_rows]
+        x_axis.plot(steps, [row["x_error"] for row in model_rows], color=f"C{index}", label=label(name))
+        state_axis.plot(steps, [row["state_error"] for row in model_rows], color=f"C{index}", label=label(name))
+        cost_axis.bar(index, cost[name]["ms"], color=f"C{index}")
+        cost_axis.text(index, cost[name]["ms"], f"{cost[name]['ms']:.0f} ms\n{cost[name]['applications']} appl.",
+                       ha="center", va="bottom", fontsize=7)
+    n_validation = int(np.sum(dataset.buffer.is_validation))
+    x_axis.set(xlabel="timesteps into the future", ylabel="|error| of the distance travelled (x)", yscale="log",
+               title=f"{args.env}: {n_validation} validation episodes of PPO checkpoints")
+    state_axis.set(xlabel="timesteps into the future", ylabel="state error (squared, units of std)", yscale="log",
+                   title=f"same network, {args.gradient_steps} gradient steps of {args.batch_size}")
+    cost_axis.set(xticks=range(len(args.models)), xticklabels=[label(name) for name in args.models],
+                  ylabel=f"ms to predict {args.max_steps} steps", yscale="log",
+                  title=f"cost: {args.cost_plans} plans, one CPU thread")
+    cost_axis.tick_params(axis="x", labelsize=7)
+    for axis in (x_axis, state_axis):
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=8)
+    fig.tight_layout()
+    save_figure_atomic(fig, path)
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    lines = [",".join(rows[0])] + [",".join(str(value) for value in row.values()) for row in rows]
+    write_atomic(path, "\n".join(lines) + "\n")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="Swimmer-v5")
+    parser.add_argument("--models", nargs="+", default=["acp", "rnn", "pcp10", "pcp25", "pcp50"])
+    parser.add_argument("--max-steps", type=int, default=200, help="steps into the future (paper: 200)")
+    parser.add_argument("--bptt-steps", type=int, default=200, help="the RNN's longest sequence (paper: 200)")
+    parser.add_argument("--curriculum-fraction", type=float, default=0.75,
+                        help="the RNN's sequences grow from 1 to --bptt-steps over this fraction of the steps")
+    parser.add_argument("--gradient-steps", type=int, default=4000, help="the same for every model")
+    parser.add_argument("--batch-size", type=int, default=128)
+    parser.add_argument("--learning-rate", type=float, default=1e-3)
+    parser.add_argument("--net-arch", type=int, nargs="+", default=[256, 256, 256], help="SELU layers, every model")
+    parser.add_argument("--ppo-timesteps", type=int, default=300_000)
+    parser.add_argument("--checkpoint-freq", type=int, default=25_000, help="env steps between PPO checkpoints")
+    parser.add_argument("--episodes-per-checkpoint", type=int, default=5)
+    parser.add_argument("--validation-fraction", type=float, default=0.2, help="of the episodes")
+    parser.add_argument("--eval-windows", type=int, default=1000, help="validation windows of --max-steps steps")
+    parser.add_argument("--cost-plans", type=int, default=10_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("-f", "--log-folder", type=Path, default=None, help="default: logs/prediction_accuracy/ENV")
+    parser.add_argument("--out", type=Path, default=None, help="default: docs/prediction_accuracy/ENV")
+    args = parser.parse_args(argv)
+    for name in ("max_steps", "bptt_steps", "gradient_steps", "batch_size", "ppo_timesteps", "checkpoint_freq",
+                 "episodes_per_checkpoint", "eval_windows", "cost_plans"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if not 0.0 <= args.curriculum_fraction <= 1.0:
+        parser.error(f"--curriculum-fraction must be in [0, 1], got {args.curriculum_fraction}")
+    for name in args.models:
+        if MODEL_NAME.match(name) is None:
+            parser.error(f"--models: {name!r} is not acp, rnn or pcpR (R an int, e.g. pcp50)")
+    args.log_folder = args.log_folder or Path("logs/prediction_accuracy") / args.env
+    args.out = args.out or Path("docs/prediction_accuracy") / args.env
+    return args
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(argv)
+    th.set_num_threads(1)
+    args.log_folder.mkdir(parents=True, exist_ok=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    x_progress = XProgress(args.env)
+    dataset = load_or_build(
+        args.log_folder, args.env, args.ppo_timesteps, args.checkpoint_freq, args.episodes_per_checkpoint,
+        args.validation_fraction, args.seed,
+    )
+    buffer = dataset.buffer
+    print(f"dataset: {buffer.n_transitions} transitions, {len(buffer)} episodes ({int(np.sum(buffer.is_validation))} "
+          f"validation) of {len(set(dataset.checkpoint_steps))} PPO checkpoints, returns "
+          f"{min(dataset.episode_returns):.1f}..{max(dataset.episode_returns):.1f}")
+    windows = validation_windows(dataset, args.max_steps, args.eval_windows, np.random.default_rng(args.seed + 1))
+    state_std = th.as_tensor(buffer.states().std(axis=0)).clamp(min=1e-6)
+    rows, cost, summary = [], {}, []
+    for name in args.models:
+        predictor = trained(name, dataset, args)
+        x_errors, state_errors = errors_by_step(predictor, windows, x_progress, state_std)
+        for step, (x_error, state_error) in enumerate(zip(x_errors, state_errors), start=1):
+            rows.append({"model": name, "step": step, "x_error": float(x_error), "state_error": float(state_error)})
+        cost[name] = prediction_cost(predictor, buffer.obs_dim, args)
+        summary.append({"model": name, "label": label(name), **cost[name], "train_s": predictor.train_seconds,
+                        **{f"x_error_{k}": float(x_errors[k - 1]) for k in (1, 10, 50, 100, 200) if k <= args.max_steps},
+                        **{f"state_error_{k}": float(state_errors[k - 1]) for k in (1, 50, 100, 200) if k <= args.max_steps}})
+        print(", ".join(f"{key}={value:.4g}" if isinstance(value, float) else f"{key}={value}"
+                        for key, value in summary[-1].items()), flush=True)
+    write_csv(args.out / "errors.csv", rows)
+    write_csv(args.out / "summary.csv", summary)
+    plot(rows, cost, args.out / "prediction_accuracy.png", args, dataset)
+    print(f"wrote {args.out}/errors.csv, summary.csv and prediction_accuracy.png")
+    return {row["model"]: row for row in summary}
+
+
+if __name__ == "__main__":
+    main()
