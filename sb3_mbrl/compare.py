@@ -6,6 +6,13 @@ episodes), then ``compare.png`` and ``compare.md`` are written from the zoo's ow
 
     python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc pets ppo --n-timesteps 200000 --seeds 3
 
+An entry of ``--algos`` is a zoo algo (``pcpmpc``, ``pets``, ``ppo``...: its ``hyperparams/<algo>.yml``), a variant
+shipped in ``hyperparams/`` (``pcpmpc-acp``, ``pcpmpc-rnn``, ``pcpmpc-paper``: the algo before the first ``-``, trained
+with that file), or ``LABEL=ALGO:FILE.yml`` (ALGO trained with your file, drawn as LABEL): predictor variants side by
+side with PPO (paper Fig. 7):
+
+    python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc pcpmpc-rnn pcpmpc-acp ppo --seeds 2
+
 A finished (algo, seed) run (its final model saved) is reused on rerun, when its budget is ``--n-timesteps``; an
 unfinished one is started again. ``--report`` trains nothing and draws the finished runs under ``-f`` as they are
 (seeds and budgets run as separate processes, an algo measured at a smaller budget).
@@ -29,14 +36,53 @@ from sb3_mbrl.common.reference import reference_lines
 from sb3_mbrl.zoo import MPC_ALGOS
 
 
-def seed_folder(root: Path, algo: str, seed: int) -> Path:
-    """The ``-f`` log folder of (algo, seed)."""
-    return root / f"{algo}_seed{seed}"
+@dataclass(frozen=True)
+class Entry:
+    """One entry of ``--algos``: drawn as ``label``, trained as the zoo's ``--algo algo`` with ``config`` (None: the
+    project's ``hyperparams/<algo>.yml``)."""
+
+    label: str
+    algo: str
+    config: Path | None = None
 
 
-def run_dir(root: Path, algo: str, env_id: str, seed: int) -> Path:
-    """Where the zoo writes the run of (algo, seed): its own folder, so that run ids never collide."""
-    return seed_folder(root, algo, seed) / algo / f"{env_id}_1"
+def parse_entry(text: str) -> Entry:
+    """``ALGO``, a shipped variant ``ALGO-VARIANT`` (``hyperparams/ALGO-VARIANT.yml``) or ``LABEL=ALGO:FILE.yml``."""
+    from rl_zoo3.utils import ALGOS
+
+    from sb3_mbrl.zoo import hyperparams_dir
+
+    known = set(ALGOS) | set(MPC_ALGOS)
+    label, equals, rest = text.partition("=")
+    if equals:
+        algo, colon, config = rest.partition(":")
+        if not label or not colon or algo not in known or not Path(config).is_file():
+            raise ValueError(
+                f"--algos entry {text!r}: LABEL=ALGO:FILE.yml needs a label, an algo of {sorted(known)} and an "
+                "existing hyperparameter file"
+            )
+        return Entry(label, algo, Path(config))
+    if text in known:
+        return Entry(text, text)
+    shipped = hyperparams_dir() / f"{text}.yml"
+    algo = text.split("-")[0]
+    if algo in known and shipped.is_file():
+        return Entry(text, algo, shipped)
+    variants = sorted(path.stem for path in hyperparams_dir().glob("*-*.yml"))
+    raise ValueError(
+        f"--algos entry {text!r} is neither an algo ({sorted(MPC_ALGOS)}, the zoo's) nor a variant in hyperparams/ "
+        f"({variants}) nor LABEL=ALGO:FILE.yml"
+    )
+
+
+def seed_folder(root: Path, label: str, seed: int) -> Path:
+    """The ``-f`` log folder of (entry, seed)."""
+    return root / f"{label}_seed{seed}"
+
+
+def run_dir(root: Path, label: str, env_id: str, seed: int, algo: str | None = None) -> Path:
+    """Where the zoo writes the run of (entry, seed): its own folder, so that run ids never collide."""
+    return seed_folder(root, label, seed) / (algo or label) / f"{env_id}_1"
 
 
 def finished(folder: Path, env_id: str) -> bool:
@@ -44,9 +90,10 @@ def finished(folder: Path, env_id: str) -> bool:
     return (folder / f"{env_id}.zip").exists() and (folder / "wall_clock.json").exists()
 
 
-def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
-    """Train (algo, seed) through the zoo unless a finished run is there; returns the run folder."""
-    folder = run_dir(args.log_folder, algo, args.env, seed)
+def train(args: argparse.Namespace, entry: Entry, seed: int) -> Path:
+    """Train (entry, seed) through the zoo unless a finished run is there; returns the run folder."""
+    label, algo = entry.label, entry.algo
+    folder = run_dir(args.log_folder, label, args.env, seed, algo)
     if finished(folder, args.env):
         budget = json.loads((folder / "wall_clock.json").read_text()).get("n_timesteps", args.n_timesteps)
         if budget != args.n_timesteps:
@@ -54,9 +101,9 @@ def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
                 f"{folder} holds a finished run of {budget} env steps, not --n-timesteps {args.n_timesteps}: give "
                 "another -f folder, or --report to draw the finished runs as they are"
             )
-        print(f"{algo} seed {seed}: reusing {folder}")
+        print(f"{label} seed {seed}: reusing {folder}")
         return folder
-    log_folder = seed_folder(args.log_folder, algo, seed)
+    log_folder = seed_folder(args.log_folder, label, seed)
     shutil.rmtree(log_folder, ignore_errors=True)  # an unfinished run starts again
     command = [sys.executable, "-m", "sb3_mbrl.train", "--algo", algo, "--env", args.env, "--seed", str(seed)]
     command += ["-n", str(args.n_timesteps), "-f", str(log_folder)]
@@ -64,11 +111,13 @@ def train(args: argparse.Namespace, algo: str, seed: int) -> Path:
     command += ["--n-eval-envs", str(args.n_eval_envs)]
     if algo in MPC_ALGOS:  # the dataset D, for studies of the models on it
         command.append("--save-replay-buffer")
-    if args.conf_dir is not None and (args.conf_dir / f"{algo}.yml").exists():
-        command += ["-conf", str(args.conf_dir / f"{algo}.yml")]
+    if args.conf_dir is not None and (args.conf_dir / f"{label}.yml").exists():
+        command += ["-conf", str(args.conf_dir / f"{label}.yml")]
+    elif entry.config is not None:
+        command += ["-conf", str(entry.config)]
     if args.env_kwargs:
         command += ["--env-kwargs", *args.env_kwargs]
-    print(f"{algo} seed {seed}: {' '.join(command[1:])}", flush=True)
+    print(f"{label} seed {seed}: {' '.join(command[1:])}", flush=True)
     start = time.perf_counter()
     subprocess.run(command, check=True)
     record = {"wall_s": time.perf_counter() - start, "n_timesteps": args.n_timesteps}
@@ -206,7 +255,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("-f", "--log-folder", type=Path, default=Path("logs/compare"))
     parser.add_argument("--out", type=Path, default=Path("docs/compare"), help="compare.png and compare.md go here")
-    parser.add_argument("--conf-dir", type=Path, default=None, help="<algo>.yml here replace the project's files")
+    parser.add_argument(
+        "--conf-dir", type=Path, default=None, help="<entry>.yml here replace the project's files (or a variant's)"
+    )
     parser.add_argument("--env-kwargs", nargs="*", default=[], help="passed to the zoo, e.g. max_episode_steps:200")
     parser.add_argument(
         "--report",
@@ -221,6 +272,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.first_seed < 0:
         parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
+    try:
+        args.entries = [parse_entry(text) for text in args.algos]
+    except ValueError as error:
+        parser.error(str(error))
+    labels = [entry.label for entry in args.entries]
+    if len(set(labels)) < len(labels):
+        parser.error(f"--algos: every entry needs its own label, got {labels}")
     return args
 
 
@@ -228,7 +286,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     args = parse_args(argv)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     if args.report:
-        folders = {algo: [run_dir(args.log_folder, algo, args.env, seed) for seed in seeds] for algo in args.algos}
+        folders = {
+            entry.label: [run_dir(args.log_folder, entry.label, args.env, seed, entry.algo) for seed in seeds]
+            for entry in args.entries
+        }
         runs = {
             algo: [load_run(folder) for folder in algo_folders if finished(folder, args.env)]
             for algo, algo_folders in folders.items()
@@ -237,7 +298,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         if not runs:
             raise SystemExit(f"--report: no finished run of {args.algos} under {args.log_folder}")
     else:
-        runs = {algo: [load_run(train(args, algo, seed)) for seed in seeds] for algo in args.algos}
+        runs = {entry.label: [load_run(train(args, entry, seed)) for seed in seeds] for entry in args.entries}
     args.out.mkdir(parents=True, exist_ok=True)
     rows = summarize(runs)
     write_markdown(rows, args.out / "compare.md", args)

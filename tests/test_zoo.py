@@ -232,12 +232,18 @@ def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
     (conf_dir / "ppo.yml").write_text(yaml.safe_dump({"Swimmer-v5": ppo}))
     pets = {**TINY_PETS, "horizon": 5, "ensemble_size": 2, "n_particles": 2, "n_candidates": 8, "n_elites": 2}
     (conf_dir / "pets.yml").write_text(yaml.safe_dump({"Swimmer-v5": pets}))
-    argv = ["--env", "Swimmer-v5", "--algos", "pcpmpc", "pets", "ppo", "--n-timesteps", "128", "--seeds", "1"]
+    # a predictor variant: PCPMPC with the one-step ACP, from a file of its own, drawn under its own label
+    (conf_dir / "acp.yml").write_text(yaml.safe_dump({"Swimmer-v5": {**TINY_PCPMPC, "plan_range": 1}}))
+    acp = f"acp=pcpmpc:{conf_dir / 'acp.yml'}"
+    argv = ["--env", "Swimmer-v5", "--algos", "pcpmpc", acp, "pets", "ppo", "--n-timesteps", "128", "--seeds", "1"]
     argv += ["--first-seed", "1", "--eval-freq", "64"]
     argv += ["--eval-episodes", "2", "--n-eval-envs", "2", "--env-kwargs", "max_episode_steps:30"]
     argv += ["-f", str(tmp_path / "logs"), "--out", str(tmp_path / "out"), "--conf-dir", str(conf_dir)]
     rows = compare.main(argv)
-    assert [row["algo"] for row in rows] == ["pcpmpc", "pets", "ppo"] and all(row["env_steps"] >= 128 for row in rows)
+    assert [row["algo"] for row in rows] == ["pcpmpc", "acp", "pets", "ppo"]
+    assert all(row["env_steps"] >= 128 for row in rows)
+    acp_run = compare.run_dir(tmp_path / "logs", "acp", "Swimmer-v5", 1, algo="pcpmpc")
+    assert dict(yaml.unsafe_load((acp_run / "Swimmer-v5" / "config.yml").read_text()))["plan_range"] == 1
     assert (tmp_path / "out" / "compare.png").exists()
     assert "| pcpmpc | 1 |" in (tmp_path / "out" / "compare.md").read_text()
     for algo in ("pcpmpc", "pets", "ppo"):  # seed 1 only, both eval episodes at every evaluation
@@ -245,14 +251,28 @@ def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
         assert evaluations["results"].shape[1] == 2 and evaluations["ep_lengths"].min() == 30
     capsys.readouterr()
     compare.main(argv)
-    assert capsys.readouterr().out.count("reusing") == 3
+    assert capsys.readouterr().out.count("reusing") == 4
     longer = [*argv]
     longer[longer.index("--n-timesteps") + 1] = "256"
     with pytest.raises(ValueError, match="holds a finished run of 128 env steps, not --n-timesteps 256"):
         compare.main(longer)
     # --report draws the finished runs whatever the asked budget, and skips seeds that never ran
     reported = compare.main([*longer, "--report", "--seeds", "2", "--first-seed", "0"])
-    assert [(row["algo"], row["seeds"]) for row in reported] == [("pcpmpc", 1), ("pets", 1), ("ppo", 1)]
+    assert [(row["algo"], row["seeds"]) for row in reported] == [("pcpmpc", 1), ("acp", 1), ("pets", 1), ("ppo", 1)]
+
+
+def test_compare_entries_are_algos_shipped_variants_or_labelled_files(tmp_path):
+    from sb3_mbrl.compare import Entry, parse_entry
+
+    assert parse_entry("ppo") == Entry("ppo", "ppo")
+    assert parse_entry("pcpmpc-rnn") == Entry("pcpmpc-rnn", "pcpmpc", hyperparams_dir() / "pcpmpc-rnn.yml")
+    own = tmp_path / "mine.yml"
+    own.write_text("Swimmer-v5: {}\n")
+    assert parse_entry(f"mine=pets:{own}") == Entry("mine", "pets", own)
+    with pytest.raises(ValueError, match="neither an algo .* nor a variant in hyperparams/ .*'pcpmpc-acp'"):
+        parse_entry("pcpmpc-nonexistent")
+    with pytest.raises(ValueError, match="LABEL=ALGO:FILE.yml needs .* an existing hyperparameter file"):
+        parse_entry(f"mine=pets:{tmp_path / 'missing.yml'}")
 
 
 def test_tensorboard_gets_losses_horizon_error_planning_time_and_return(tmp_path):
@@ -273,15 +293,20 @@ def test_project_mpc_entries_build_their_planner():
     """Every entry of the project's PCPMPC and PETS files builds, with the planner and planner settings it names."""
     from sb3_mbrl import PCPMPC, PETS
     from sb3_mbrl.common.planners import PLANNERS
+    from sb3_mbrl.common.policies import PREDICTORS
     from sb3_mbrl.zoo import model_kwargs
 
     files = {"pcpmpc.yml": PCPMPC, "pcpmpc-paper.yml": PCPMPC, "pets.yml": PETS, "pets-paper.yml": PETS}
+    files.update({"pcpmpc-acp.yml": PCPMPC, "pcpmpc-rnn.yml": PCPMPC})
     for name, algorithm in files.items():
         entries = yaml.safe_load((hyperparams_dir() / name).read_text())
         for env_id, entry in entries.items():
             kwargs = model_kwargs(entry)
             model = algorithm("Swimmer-v5" if env_id == "default" else env_id, **kwargs)
             assert model.planner_class is PLANNERS[entry.get("planner", "cem")], (name, env_id)
+            assert model.predictor_class is PREDICTORS[entry.get("predictor", "pe_pcp" if algorithm is PETS else "pcp")]
+            if name in ("pcpmpc-acp.yml", "pcpmpc-rnn.yml"):
+                assert model.predictor.plan_range == 1, (name, env_id)
             planner_kwargs = kwargs.get("policy_kwargs", {}).get("planner_kwargs", {})
             for key, value in planner_kwargs.items():
                 assert getattr(model.planner, key) == value, (name, env_id, key)
