@@ -389,8 +389,10 @@ class PlanConditionalPredictor(Predictor):
         windows = self._windows(buffer, n_windows, np.random.default_rng(0), validation=True)
         states, actions, n_steps, next_states, _, _ = windows
         predicted_states, _, _ = self(states, actions, n_steps)
+        # the training loss on held-out data (the same windows for the PCP; sequences for the RNN)
+        held_out = self.sample_batch(buffer, n_windows, np.random.default_rng(0), validation=True)
         errors = {
-            "val_loss": self.loss(self.sample_batch(buffer, n_windows, np.random.default_rng(0), validation=True)).item(),
+            "val_loss": self.loss(held_out).item(),
             "val_state_error": self._scaled_error(predicted_states, next_states),
         }
         if buffer.n_windows(self.horizon, validation=True, include_terminal=False) > 0:

@@ -107,7 +107,9 @@ def collect(
     if not paths:
         raise FileNotFoundError(f"no PPO checkpoint under {checkpoints}")
     env = gym.make(env_id)
-    buffer = TrajectoryBuffer(*env.observation_space.shape, *env.action_space.shape, validation_fraction=validation_fraction)
+    buffer = TrajectoryBuffer(
+        *env.observation_space.shape, *env.action_space.shape, validation_fraction=validation_fraction
+    )
     dataset = PPODataset(env_id, buffer, [], [], [])
     x_progress = XProgress(env_id)
     low, high = env.action_space.low, env.action_space.high

@@ -19,7 +19,6 @@ the PNG go to ``--out``.
 """
 
 import argparse
-import csv
 import os
 import re
 import time
@@ -33,7 +32,13 @@ from tqdm.auto import tqdm
 from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.predictors import PlanConditionalPredictor
 from sb3_mbrl.common.recurrent import RecurrentPredictor
-from sb3_mbrl.experiments.ppo_dataset import PPODataset, XProgress, load_or_build, predict_every_step, validation_windows
+from sb3_mbrl.experiments.ppo_dataset import (
+    PPODataset,
+    XProgress,
+    load_or_build,
+    predict_every_step,
+    validation_windows,
+)
 
 MODEL_NAME = re.compile(r"^(acp|rnn|pcp(\d+))$")
 LABELS = {"acp": "ACP (R=1)", "rnn": "RNN (BPTT)"}
@@ -78,7 +83,9 @@ def trained(name: str, dataset: PPODataset, args: argparse.Namespace) -> PlanCon
     obs_dim, act_dim = dataset.buffer.obs_dim, dataset.buffer.act_dim
     predictor = make_predictor(name, obs_dim, act_dim, args)
     path = args.log_folder / "models" / f"{name}.pt"
-    settings = {key: getattr(args, key) for key in ("gradient_steps", "batch_size", "learning_rate", "net_arch", "seed")}
+    settings = {
+        key: getattr(args, key) for key in ("gradient_steps", "batch_size", "learning_rate", "net_arch", "seed")
+    }
     settings.update(bptt_steps=args.bptt_steps, curriculum_fraction=args.curriculum_fraction)
     if path.exists():
         saved = th.load(path, weights_only=False)
@@ -140,16 +147,34 @@ def plot(rows: list[dict], cost: dict[str, dict], path: Path, args: argparse.Nam
         x_axis.plot(steps, [row["x_error"] for row in model_rows], color=f"C{index}", label=label(name))
         state_axis.plot(steps, [row["state_error"] for row in model_rows], color=f"C{index}", label=label(name))
         cost_axis.bar(index, cost[name]["ms"], color=f"C{index}")
-        cost_axis.text(index, cost[name]["ms"], f"{cost[name]['ms']:.0f} ms\n{cost[name]['applications']} appl.",
-                       ha="center", va="bottom", fontsize=7)
+        cost_axis.text(
+            index,
+            cost[name]["ms"],
+            f"{cost[name]['ms']:.0f} ms\n{cost[name]['applications']} appl.",
+            ha="center",
+            va="bottom",
+            fontsize=7,
+        )
     n_validation = int(np.sum(dataset.buffer.is_validation))
-    x_axis.set(xlabel="timesteps into the future", ylabel="|error| of the distance travelled (x)", yscale="log",
-               title=f"{args.env}: {n_validation} validation episodes of PPO checkpoints")
-    state_axis.set(xlabel="timesteps into the future", ylabel="state error (squared, units of std)", yscale="log",
-                   title=f"same network, {args.gradient_steps} gradient steps of {args.batch_size}")
-    cost_axis.set(xticks=range(len(args.models)), xticklabels=[label(name) for name in args.models],
-                  ylabel=f"ms to predict {args.max_steps} steps", yscale="log",
-                  title=f"cost: {args.cost_plans} plans, one CPU thread")
+    x_axis.set(
+        xlabel="timesteps into the future",
+        ylabel="|error| of the distance travelled (x)",
+        yscale="log",
+        title=f"{args.env}: {n_validation} validation episodes of PPO checkpoints",
+    )
+    state_axis.set(
+        xlabel="timesteps into the future",
+        ylabel="state error (squared, units of std)",
+        yscale="log",
+        title=f"same network, {args.gradient_steps} gradient steps of {args.batch_size}",
+    )
+    cost_axis.set(
+        xticks=range(len(args.models)),
+        xticklabels=[label(name) for name in args.models],
+        ylabel=f"ms to predict {args.max_steps} steps",
+        yscale="log",
+        title=f"cost: {args.cost_plans} plans, one CPU thread",
+    )
     cost_axis.tick_params(axis="x", labelsize=7)
     for axis in (x_axis, state_axis):
         axis.grid(alpha=0.3)
@@ -169,8 +194,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--models", nargs="+", default=["acp", "rnn", "pcp10", "pcp25", "pcp50"])
     parser.add_argument("--max-steps", type=int, default=200, help="steps into the future (paper: 200)")
     parser.add_argument("--bptt-steps", type=int, default=200, help="the RNN's longest sequence (paper: 200)")
-    parser.add_argument("--curriculum-fraction", type=float, default=0.75,
-                        help="the RNN's sequences grow from 1 to --bptt-steps over this fraction of the steps")
+    parser.add_argument(
+        "--curriculum-fraction",
+        type=float,
+        default=0.75,
+        help="the RNN's sequences grow from 1 to --bptt-steps over this fraction of the steps",
+    )
     parser.add_argument("--gradient-steps", type=int, default=4000, help="the same for every model")
     parser.add_argument("--batch-size", type=int, default=128)
     parser.add_argument("--learning-rate", type=float, default=1e-3)
@@ -185,8 +214,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("-f", "--log-folder", type=Path, default=None, help="default: logs/prediction_accuracy/ENV")
     parser.add_argument("--out", type=Path, default=None, help="default: docs/prediction_accuracy/ENV")
     args = parser.parse_args(argv)
-    for name in ("max_steps", "bptt_steps", "gradient_steps", "batch_size", "ppo_timesteps", "checkpoint_freq",
-                 "episodes_per_checkpoint", "eval_windows", "cost_plans"):
+    for name in (
+        "max_steps",
+        "bptt_steps",
+        "gradient_steps",
+        "batch_size",
+        "ppo_timesteps",
+        "checkpoint_freq",
+        "episodes_per_checkpoint",
+        "eval_windows",
+        "cost_plans",
+    ):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if not 0.0 <= args.curriculum_fraction <= 1.0:
@@ -206,13 +244,20 @@ def main(argv: list[str] | None = None) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
     x_progress = XProgress(args.env)
     dataset = load_or_build(
-        args.log_folder, args.env, args.ppo_timesteps, args.checkpoint_freq, args.episodes_per_checkpoint,
-        args.validation_fraction, args.seed,
+        args.log_folder,
+        args.env,
+        args.ppo_timesteps,
+        args.checkpoint_freq,
+        args.episodes_per_checkpoint,
+        args.validation_fraction,
+        args.seed,
     )
     buffer = dataset.buffer
-    print(f"dataset: {buffer.n_transitions} transitions, {len(buffer)} episodes ({int(np.sum(buffer.is_validation))} "
-          f"validation) of {len(set(dataset.checkpoint_steps))} PPO checkpoints, returns "
-          f"{min(dataset.episode_returns):.1f}..{max(dataset.episode_returns):.1f}")
+    print(
+        f"dataset: {buffer.n_transitions} transitions, {len(buffer)} episodes ({int(np.sum(buffer.is_validation))} "
+        f"validation) of {len(set(dataset.checkpoint_steps))} PPO checkpoints, returns "
+        f"{min(dataset.episode_returns):.1f}..{max(dataset.episode_returns):.1f}"
+    )
     windows = validation_windows(dataset, args.max_steps, args.eval_windows, np.random.default_rng(args.seed + 1))
     state_std = th.as_tensor(buffer.states().std(axis=0)).clamp(min=1e-6)
     rows, cost, summary = [], {}, []
@@ -222,11 +267,23 @@ def main(argv: list[str] | None = None) -> dict:
         for step, (x_error, state_error) in enumerate(zip(x_errors, state_errors), start=1):
             rows.append({"model": name, "step": step, "x_error": float(x_error), "state_error": float(state_error)})
         cost[name] = prediction_cost(predictor, buffer.obs_dim, args)
-        summary.append({"model": name, "label": label(name), **cost[name], "train_s": predictor.train_seconds,
-                        **{f"x_error_{k}": float(x_errors[k - 1]) for k in (1, 10, 50, 100, 200) if k <= args.max_steps},
-                        **{f"state_error_{k}": float(state_errors[k - 1]) for k in (1, 50, 100, 200) if k <= args.max_steps}})
-        print(", ".join(f"{key}={value:.4g}" if isinstance(value, float) else f"{key}={value}"
-                        for key, value in summary[-1].items()), flush=True)
+        summary.append(
+            {
+                "model": name,
+                "label": label(name),
+                **cost[name],
+                "train_s": predictor.train_seconds,
+                **{f"x_error_{k}": float(x_errors[k - 1]) for k in (1, 10, 50, 100, 200) if k <= args.max_steps},
+                **{f"state_error_{k}": float(state_errors[k - 1]) for k in (1, 50, 100, 200) if k <= args.max_steps},
+            }
+        )
+        print(
+            ", ".join(
+                f"{key}={value:.4g}" if isinstance(value, float) else f"{key}={value}"
+                for key, value in summary[-1].items()
+            ),
+            flush=True,
+        )
     write_csv(args.out / "errors.csv", rows)
     write_csv(args.out / "summary.csv", summary)
     plot(rows, cost, args.out / "prediction_accuracy.png", args, dataset)

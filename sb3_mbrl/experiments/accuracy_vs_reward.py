@@ -1,0 +1,94 @@
+"""
+Model accuracy against reward during learning (paper 3.4, Fig. 6): at every fit of Algorithm 1, the model's error
+at H=100 steps on held-out PPO trajectories next to the return of the episodes that model then drives.
+
+    python -m sb3_mbrl.experiments.accuracy_vs_reward --env Swimmer-v5 --seeds 3
+
+Cells (``model_study``): ACP (R=1) and PCP (R=50), each planning with H=``--horizon`` on hyperparams/pcpmpc.yml's
+entry for the env, ``--seeds`` seeds, ``--n-timesteps`` env steps each. The errors are measured on the validation
+episodes of ``prediction_accuracy``'s PPO dataset: the absolute error of the predicted distance travelled (left, the
+paper's left panel) and the state error (right; the paper's right panel is the error on plans of the candidate
+distribution, this one is on the PPO trajectories). Writes ``accuracy_vs_reward.csv`` and ``.png`` to ``--out``.
+"""
+
+import argparse
+from pathlib import Path
+
+from sb3_mbrl.common.files import save_figure_atomic, write_atomic
+from sb3_mbrl.experiments.model_study import add_common_arguments, dataset_for, model_cell, run_cell
+
+
+def plot(rows: list[dict], path: Path, args: argparse.Namespace) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    for index, model in enumerate(args.models):
+        chosen = [row for row in rows if row["model"] == model]
+        for axis, key in zip(axes, ("x_error", "state_error")):
+            axis.scatter(
+                [row[key] for row in chosen],
+                [row["return"] for row in chosen],
+                color=f"C{index}",
+                label=f"{chosen[0]['label']} ({len({row['seed'] for row in chosen})} seeds)" if chosen else model,
+                s=18,
+                alpha=0.8,
+            )
+    axes[0].set(
+        xlabel=f"|error| of the distance travelled at H={args.error_horizon} (PPO validation episodes)",
+        ylabel="return of the episodes the model drives",
+        xscale="log",
+        title=f"{args.env}: one dot per fit, {args.n_timesteps} env steps per run",
+    )
+    axes[1].set(
+        xlabel=f"state error at H={args.error_horizon} (squared, units of std)",
+        xscale="log",
+        ylabel="return",
+        title=f"planning horizon {args.horizon}",
+    )
+    for axis in axes:
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=8)
+    fig.tight_layout()
+    save_figure_atomic(fig, path)
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_common_arguments(parser)
+    parser.add_argument("--models", nargs="+", default=["acp", "pcp50"], help="acp, rnn or pcpR")
+    parser.add_argument("--horizon", type=int, default=100, help="the planning horizon of every model")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None, help="default docs/accuracy_vs_reward/ENV")
+    args = parser.parse_args(argv)
+    try:
+        cells = {
+            (model, seed): model_cell(model, args.env, args.horizon, seed, args.n_timesteps)
+            for seed in range(args.first_seed, args.first_seed + args.seeds)
+            for model in args.models
+        }
+    except ValueError as error:
+        parser.error(str(error))
+    args.out = args.out or Path("docs/accuracy_vs_reward") / args.env
+    args.out.mkdir(parents=True, exist_ok=True)
+    dataset = dataset_for(args)
+    rows = []
+    # cheapest first: network applications per plan, ceil(H / R)
+    for (model, seed), cell in sorted(
+        cells.items(), key=lambda item: (-(-args.horizon // item[1].plan_range), item[0][1])
+    ):
+        record = run_cell(cell, args.log_folder, dataset, args.error_horizon)
+        rows += [{"model": model, "label": cell.label, "seed": seed, **row} for row in record["rows"]]
+        fields = ["model", "label", "seed", "fit", "env_steps", "x_error", "state_error", "return", "n_episodes"]
+        lines = [",".join(fields)] + [",".join(str(row[field]) for field in fields) for row in rows]
+        write_atomic(args.out / "accuracy_vs_reward.csv", "\n".join(lines) + "\n")
+        plot(rows, args.out / "accuracy_vs_reward.png", args)
+    print(f"wrote {args.out}/accuracy_vs_reward.csv and .png ({len(rows)} fits)")
+    return rows
+
+
+if __name__ == "__main__":
+    main()

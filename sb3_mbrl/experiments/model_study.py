@@ -1,0 +1,184 @@
+"""
+Learned-model cells shared by the model study's online experiments (``accuracy_vs_reward``, Fig. 6, and
+``range_horizon``, Fig. 3): one cell is one PCPMPC run (predictor, R, H, seed, budget) on hyperparams/pcpmpc.yml's
+entry for the env with R and H replaced, which records at every fit of Algorithm 1
+
+- the model's errors at ``error_horizon`` steps on the validation episodes of the fixed PPO dataset
+  (``ppo_dataset``): the absolute error of the predicted distance travelled and the state error, and
+- the return of the episodes collected right after that fit, with the policy that model drives (all envs run one
+  episode each per iteration).
+
+A finished cell is written to ``<folder>/cells/<key>.json`` atomically and reused by any experiment that needs it,
+so an interrupted experiment loses only the cell in progress and the two experiments share cells.
+"""
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch as th
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
+
+from sb3_mbrl import PCPMPC
+from sb3_mbrl.common.files import write_atomic
+from sb3_mbrl.experiments.ppo_dataset import PPODataset, XProgress, validation_windows
+from sb3_mbrl.zoo import hyperparams_dir, model_kwargs
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One learned-model run: ``predictor`` ("pcp"; R=1 is the ACP, or "rnn"), R, H, seed and env-step budget."""
+
+    env_id: str
+    predictor: str
+    plan_range: int
+    horizon: int
+    seed: int
+    n_timesteps: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.env_id}_{self.predictor}_R{self.plan_range}_H{self.horizon}_seed{self.seed}_{self.n_timesteps}"
+
+    @property
+    def label(self) -> str:
+        if self.predictor == "rnn":
+            return "RNN"
+        return "ACP (R=1)" if self.plan_range == 1 else f"PCP (R={self.plan_range})"
+
+
+class FitErrorCallback(BaseCallback):
+    """
+    After every fit: the model's errors at ``horizon`` steps on fixed validation windows of the PPO dataset; when
+    the episodes collected with that model have ended, their mean return. One row per fit in ``rows``.
+
+    :param windows: ``validation_windows`` of at least ``horizon`` steps
+    """
+
+    def __init__(self, windows: tuple, x_progress: XProgress, state_std: np.ndarray, horizon: int):
+        super().__init__()
+        states, actions, xs = windows
+        self.states = th.as_tensor(states[:, 0])
+        self.plans = th.as_tensor(actions[:, :horizon])
+        self.true_states = th.as_tensor(states[:, horizon])
+        self.true_x = xs[:, horizon] - xs[:, 0]
+        self.x_progress, self.state_std, self.horizon = x_progress, state_std, horizon
+        self.rows: list[dict] = []
+        self._returns: list[float] = []
+        self._fitted_at_rollout_start = False
+
+    @th.no_grad()
+    def _on_rollout_start(self) -> None:
+        # the random episodes come before any fit: nothing to measure
+        self._fitted_at_rollout_start = self.model._n_updates > 0
+        self._returns = []
+        if not self._fitted_at_rollout_start:
+            return
+        predictor = self.model.predictor
+        device = predictor._device()
+        rollout = predictor.rollout(self.states.to(device), self.plans.to(device))
+        predicted_x = self.x_progress(rollout.returns[:, 0].cpu().numpy(), self.plans.numpy())
+        predicted_states = rollout.final_states[:, 0].cpu().numpy()
+        self.rows.append(
+            {
+                "fit": len(self.rows) + 1,
+                "env_steps": self.model.num_timesteps,
+                "x_error": float(np.abs(predicted_x - self.true_x).mean()),
+                "state_error": float((((predicted_states - self.true_states.numpy()) / self.state_std) ** 2).mean()),
+            }
+        )
+
+    def _on_step(self) -> bool:
+        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+            if done and "episode" in info:
+                self._returns.append(float(info["episode"]["r"]))
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self._fitted_at_rollout_start and self._returns:
+            self.rows[-1]["return"] = float(np.mean(self._returns))
+            self.rows[-1]["n_episodes"] = len(self._returns)
+
+
+def cell_settings(cell: Cell) -> dict:
+    """hyperparams/pcpmpc.yml's entry for the env (the package defaults without one), R, H and predictor replaced."""
+    entries = yaml.safe_load((hyperparams_dir() / "pcpmpc.yml").read_text())
+    entry = entries.get(cell.env_id, entries["default"])
+    kwargs = model_kwargs(entry)
+    kwargs.update(plan_range=cell.plan_range, horizon=cell.horizon, predictor=cell.predictor)
+    return {"n_envs": entry.get("n_envs", 4), "model": kwargs}
+
+
+def run_cell(cell: Cell, folder: Path, dataset: PPODataset, error_horizon: int, n_windows: int = 500) -> dict:
+    """The finished cell's record (``rows`` per fit, ``final_return``, ``wall_s``), run now unless it is on disk."""
+    path = folder / "cells" / f"{cell.key}.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    th.set_num_threads(1)
+    settings = cell_settings(cell)
+    windows = validation_windows(dataset, error_horizon, n_windows, np.random.default_rng(1))
+    state_std = np.clip(dataset.buffer.states().std(axis=0), 1e-6, None)
+    callback = FitErrorCallback(windows, XProgress(cell.env_id), state_std, error_horizon)
+    env = make_vec_env(cell.env_id, n_envs=settings["n_envs"], seed=cell.seed)
+    model = PCPMPC(env=env, seed=cell.seed, **settings["model"])
+    model.set_logger(configure(None, []))
+    print(f"{cell.key}: {settings}", flush=True)
+    start = time.perf_counter()
+    model.learn(cell.n_timesteps, callback=callback)
+    rows = [row for row in callback.rows if "return" in row]
+    record = {
+        "cell": asdict(cell),
+        "settings": {key: str(value) for key, value in settings["model"].items()},
+        "error_horizon": error_horizon,
+        "rows": rows,
+        # the return after the budget: the episodes collected after the last complete fit
+        "final_return": rows[-1]["return"] if rows else None,
+        "wall_s": time.perf_counter() - start,
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, json.dumps(record, indent=1))
+    print(f"{cell.key}: final return {record['final_return']}, {record['wall_s'] / 60:.1f} min", flush=True)
+    return record
+
+
+def model_cell(name: str, env_id: str, horizon: int, seed: int, n_timesteps: int) -> Cell:
+    """The cell of a model name of the study (``acp``, ``rnn``, ``pcpR``) at horizon H."""
+    if name in ("acp", "rnn"):
+        return Cell(env_id, "pcp" if name == "acp" else "rnn", 1, horizon, seed, n_timesteps)
+    if not (name.startswith("pcp") and name[3:].isdigit() and int(name[3:]) >= 1):
+        raise ValueError(f"model {name!r} is not acp, rnn or pcpR (R an int, e.g. pcp50)")
+    return Cell(env_id, "pcp", int(name[3:]), horizon, seed, n_timesteps)
+
+
+def add_common_arguments(parser) -> None:
+    """The options both online experiments take."""
+    parser.add_argument("--env", default="Swimmer-v5")
+    parser.add_argument("--n-timesteps", type=int, default=20_000, help="env steps per cell (random episodes included)")
+    parser.add_argument("--error-horizon", type=int, default=100, help="steps ahead of the errors (paper Fig. 6: 100)")
+    parser.add_argument(
+        "--dataset-folder",
+        type=Path,
+        default=None,
+        help="where prediction_accuracy keeps the PPO dataset (default logs/prediction_accuracy/ENV)",
+    )
+    parser.add_argument(
+        "-f",
+        "--log-folder",
+        type=Path,
+        default=Path("logs/model_study"),
+        help="cells/ here are shared by accuracy_vs_reward and range_horizon",
+    )
+
+
+def dataset_for(args) -> PPODataset:
+    """The PPO dataset of ``prediction_accuracy`` (built with its defaults when not there)."""
+    from sb3_mbrl.experiments.ppo_dataset import load_or_build
+
+    folder = args.dataset_folder or Path("logs/prediction_accuracy") / args.env
+    folder.mkdir(parents=True, exist_ok=True)
+    return load_or_build(folder, args.env)
