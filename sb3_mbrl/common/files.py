@@ -19,3 +19,10 @@ def save_figure_atomic(fig, path: Path, dpi: int = 110) -> None:
     fig.savefig(temporary, dpi=dpi)
     plt.close(fig)
     os.replace(temporary, path)
+
+
+def write_csv_atomic(path: Path, rows: list[dict], fields: list[str] | None = None) -> None:
+    """Rows (dicts) as a CSV with a header (``fields``, default the first row's keys), atomically."""
+    fields = fields or list(rows[0])
+    lines = [",".join(fields)] + [",".join(str(row.get(field, "")) for field in fields) for row in rows]
+    write_atomic(path, "\n".join(lines) + "\n")

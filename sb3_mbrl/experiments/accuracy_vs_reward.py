@@ -14,7 +14,7 @@ distribution, this one is on the PPO trajectories). Writes ``accuracy_vs_reward.
 import argparse
 from pathlib import Path
 
-from sb3_mbrl.common.files import save_figure_atomic, write_atomic
+from sb3_mbrl.common.files import save_figure_atomic, write_csv_atomic
 from sb3_mbrl.experiments.model_study import add_common_arguments, dataset_for, model_cell, run_cell
 
 
@@ -83,8 +83,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         record = run_cell(cell, args.log_folder, dataset, args.error_horizon)
         rows += [{"model": model, "label": cell.label, "seed": seed, **row} for row in record["rows"]]
         fields = ["model", "label", "seed", "fit", "env_steps", "x_error", "state_error", "return", "n_episodes"]
-        lines = [",".join(fields)] + [",".join(str(row[field]) for field in fields) for row in rows]
-        write_atomic(args.out / "accuracy_vs_reward.csv", "\n".join(lines) + "\n")
+        write_csv_atomic(args.out / "accuracy_vs_reward.csv", rows, fields)
         plot(rows, args.out / "accuracy_vs_reward.png", args)
     print(f"wrote {args.out}/accuracy_vs_reward.csv and .png ({len(rows)} fits)")
     return rows

@@ -29,7 +29,7 @@ import torch as th
 from torch import nn
 from tqdm.auto import tqdm
 
-from sb3_mbrl.common.files import save_figure_atomic, write_atomic
+from sb3_mbrl.common.files import save_figure_atomic, write_csv_atomic
 from sb3_mbrl.common.predictors import PlanConditionalPredictor
 from sb3_mbrl.common.recurrent import RecurrentPredictor
 from sb3_mbrl.experiments.ppo_dataset import (
@@ -183,11 +183,6 @@ def plot(rows: list[dict], cost: dict[str, dict], path: Path, args: argparse.Nam
     save_figure_atomic(fig, path)
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
-    lines = [",".join(rows[0])] + [",".join(str(value) for value in row.values()) for row in rows]
-    write_atomic(path, "\n".join(lines) + "\n")
-
-
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="Swimmer-v5")
@@ -284,8 +279,8 @@ def main(argv: list[str] | None = None) -> dict:
             ),
             flush=True,
         )
-    write_csv(args.out / "errors.csv", rows)
-    write_csv(args.out / "summary.csv", summary)
+    write_csv_atomic(args.out / "errors.csv", rows)
+    write_csv_atomic(args.out / "summary.csv", summary)
     plot(rows, cost, args.out / "prediction_accuracy.png", args, dataset)
     print(f"wrote {args.out}/errors.csv, summary.csv and prediction_accuracy.png")
     return {row["model"]: row for row in summary}

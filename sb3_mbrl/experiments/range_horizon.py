@@ -12,7 +12,7 @@ seed; its return is that of the episodes collected after the last fit. Cells are
 import argparse
 from pathlib import Path
 
-from sb3_mbrl.common.files import save_figure_atomic, write_atomic
+from sb3_mbrl.common.files import save_figure_atomic, write_csv_atomic
 from sb3_mbrl.experiments.model_study import Cell, add_common_arguments, dataset_for, run_cell
 
 
@@ -71,9 +71,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 "wall_min": record["wall_s"] / 60,
             }
         )
-        fields = list(rows[0])
-        lines = [",".join(fields)] + [",".join(str(row[field]) for field in fields) for row in rows]
-        write_atomic(args.out / "range_horizon.csv", "\n".join(lines) + "\n")
+        write_csv_atomic(args.out / "range_horizon.csv", rows)
         plot(rows, args.out / "range_horizon.png", args)
     print(f"wrote {args.out}/range_horizon.csv and .png ({len(rows)} cells)")
     return rows
