@@ -91,11 +91,11 @@ def trained(name: str, dataset: PPODataset, args: argparse.Namespace) -> PlanCon
         saved = th.load(path, weights_only=False)
         if saved["settings"] == settings:
             predictor.load_state_dict(saved["state_dict"])
-            predictor.train_seconds = saved["train_seconds"]
+            predictor.train_seconds, predictor.training_losses = saved["train_seconds"], saved["losses"]
             return predictor.eval()
         print(f"{path} was trained with other settings ({saved['settings']}); training {name} again")
     start = time.perf_counter()
-    losses = train(predictor, dataset, args, name)
+    losses = predictor.training_losses = train(predictor, dataset, args, name)
     record = dict(state_dict=predictor.state_dict(), settings=settings, losses=losses)
     record["train_seconds"] = predictor.train_seconds = time.perf_counter() - start
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -134,19 +134,33 @@ def prediction_cost(predictor: PlanConditionalPredictor, obs_dim: int, args: arg
     return {"ms": 1000 * min(times), "applications": -(-args.max_steps // predictor.plan_range)}
 
 
-def plot(rows: list[dict], cost: dict[str, dict], path: Path, args: argparse.Namespace, dataset: PPODataset) -> None:
+def plot(
+    rows: list[dict],
+    losses: list[dict],
+    cost: dict[str, dict],
+    path: Path,
+    args: argparse.Namespace,
+    dataset: PPODataset,
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (x_axis, state_axis, cost_axis) = plt.subplots(1, 3, figsize=(15, 4.5))
+    fig, (x_axis, state_axis, cost_axis, loss_axis) = plt.subplots(1, 4, figsize=(20, 4.5))
     for index, name in enumerate(args.models):
         model_rows = [row for row in rows if row["model"] == name]
         steps = [row["step"] for row in model_rows]
         x_axis.plot(steps, [row["x_error"] for row in model_rows], color=f"C{index}", label=label(name))
         state_axis.plot(steps, [row["state_error"] for row in model_rows], color=f"C{index}", label=label(name))
         cost_axis.bar(index, cost[name]["ms"], color=f"C{index}")
+        model_losses = [row for row in losses if row["model"] == name]
+        loss_axis.plot(
+            [row["step"] for row in model_losses],
+            [row["loss"] for row in model_losses],
+            color=f"C{index}",
+            label=label(name),
+        )
         cost_axis.text(
             index,
             cost[name]["ms"],
@@ -176,7 +190,13 @@ def plot(rows: list[dict], cost: dict[str, dict], path: Path, args: argparse.Nam
         title=f"cost: {args.cost_plans} plans, one CPU thread",
     )
     cost_axis.tick_params(axis="x", labelsize=7)
-    for axis in (x_axis, state_axis):
+    loss_axis.set(
+        xlabel="gradient step",
+        ylabel="training loss (mean of 100 steps)",
+        yscale="log",
+        title=f"training (the RNN's at its curriculum length, 1 -> {args.bptt_steps})",
+    )
+    for axis in (x_axis, state_axis, loss_axis):
         axis.grid(alpha=0.3)
         axis.legend(fontsize=8)
     fig.tight_layout()
@@ -255,12 +275,16 @@ def main(argv: list[str] | None = None) -> dict:
     )
     windows = validation_windows(dataset, args.max_steps, args.eval_windows, np.random.default_rng(args.seed + 1))
     state_std = th.as_tensor(buffer.states().std(axis=0)).clamp(min=1e-6)
-    rows, cost, summary = [], {}, []
+    rows, losses, cost, summary = [], [], {}, []
     for name in args.models:
         predictor = trained(name, dataset, args)
         x_errors, state_errors = errors_by_step(predictor, windows, x_progress, state_std)
         for step, (x_error, state_error) in enumerate(zip(x_errors, state_errors), start=1):
             rows.append({"model": name, "step": step, "x_error": float(x_error), "state_error": float(state_error)})
+        losses += [
+            {"model": name, "step": 100 * (index + 1), "loss": loss}
+            for index, loss in enumerate(predictor.training_losses)
+        ]
         cost[name] = prediction_cost(predictor, buffer.obs_dim, args)
         summary.append(
             {
@@ -281,8 +305,10 @@ def main(argv: list[str] | None = None) -> dict:
         )
     write_csv_atomic(args.out / "errors.csv", rows)
     write_csv_atomic(args.out / "summary.csv", summary)
-    plot(rows, cost, args.out / "prediction_accuracy.png", args, dataset)
-    print(f"wrote {args.out}/errors.csv, summary.csv and prediction_accuracy.png")
+    if losses:
+        write_csv_atomic(args.out / "training_loss.csv", losses)
+    plot(rows, losses, cost, args.out / "prediction_accuracy.png", args, dataset)
+    print(f"wrote {args.out}/errors.csv, summary.csv, training_loss.csv and prediction_accuracy.png")
     return {row["model"]: row for row in summary}
 
 
