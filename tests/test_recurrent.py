@@ -142,3 +142,15 @@ def test_rnn_pcpmpc_learns_plans_and_reloads_to_the_same_actions(tmp_path):
     again, again_state = loaded.predict(observations, deterministic=True)
     np.testing.assert_array_equal(actions, again)
     np.testing.assert_array_equal(state, again_state)
+
+
+@pytest.mark.parametrize("planner", ["cem", "icem", "random_shooting"])
+def test_rnn_plans_with_every_planner(planner):
+    settings = {**TINY, "plan_range": 1}
+    if planner == "random_shooting":
+        settings = {key: value for key, value in settings.items() if key != "n_elites"}
+    model = PCPMPC(env=short_swimmer(), predictor="rnn", planner=planner, seed=0, **settings)
+    observation = model.env.observation_space.sample()
+    action, _ = model.predict(observation, deterministic=True)
+    assert action.shape == (2,) and np.abs(action).max() <= 1.0
+    np.testing.assert_array_equal(model.predict(observation, deterministic=True)[0], action)
