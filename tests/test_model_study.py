@@ -136,3 +136,20 @@ def test_fit_error_callback_returns_are_the_episodes_of_the_fitted_model():
     assert [row["fit"] for row in callback.rows] == [1, 2] and callback.rows[0]["n_episodes"] == 2
     assert callback.rows[0]["return"] == pytest.approx(np.mean(returns[2:4]))
     assert "return" not in callback.rows[1]  # its episodes never ended
+
+
+def test_a_cell_another_process_runs_is_left_to_it(dataset_folder, tmp_path):
+    import os
+    import subprocess
+
+    from sb3_mbrl.experiments.model_study import Cell, _running_elsewhere, run_cell
+
+    cell = Cell("Swimmer-v5", "pcp", 50, 50, 0, 12000)
+    lock = tmp_path / "cells" / f"{cell.key}.running"
+    lock.parent.mkdir()
+    lock.write_text(str(os.getppid()))  # a live process, not this one
+    assert run_cell(cell, tmp_path, PPODataset.load(dataset_folder / "dataset.pkl"), 50) is None
+    finished = subprocess.Popen(["true"])
+    finished.wait()
+    lock.write_text(str(finished.pid))  # a killed run's marker: stale
+    assert not _running_elsewhere(lock)

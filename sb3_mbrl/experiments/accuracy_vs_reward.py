@@ -15,7 +15,7 @@ import argparse
 from pathlib import Path
 
 from sb3_mbrl.common.files import save_figure_atomic, write_csv_atomic
-from sb3_mbrl.experiments.model_study import add_common_arguments, dataset_for, model_cell, run_cell
+from sb3_mbrl.experiments.model_study import add_common_arguments, dataset_for, model_cell, run_cells
 
 
 def plot(rows: list[dict], path: Path, args: argparse.Namespace) -> None:
@@ -77,10 +77,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     dataset = dataset_for(args)
     rows = []
     # cheapest first: network applications per plan, ceil(H / R)
-    for (model, seed), cell in sorted(
-        cells.items(), key=lambda item: (-(-args.horizon // item[1].plan_range), item[0][1])
-    ):
-        record = run_cell(cell, args.log_folder, dataset, args.error_horizon)
+    order = sorted(cells, key=lambda key: (-(-args.horizon // cells[key].plan_range), key[1]))
+    models = {cells[key]: key for key in order}
+    for cell, record in run_cells([cells[key] for key in order], args.log_folder, dataset, args.error_horizon):
+        model, seed = models[cell]
         rows += [{"model": model, "label": cell.label, "seed": seed, **row} for row in record["rows"]]
         fields = ["model", "label", "seed", "fit", "env_steps", "x_error", "state_error", "return", "n_episodes"]
         write_csv_atomic(args.out / "accuracy_vs_reward.csv", rows, fields)

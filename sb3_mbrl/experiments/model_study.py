@@ -13,7 +13,9 @@ so an interrupted experiment loses only the cell in progress and the two experim
 """
 
 import json
+import os
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -114,11 +116,57 @@ def cell_settings(cell: Cell) -> dict:
     return {"n_envs": entry.get("n_envs", 4), "model": kwargs}
 
 
-def run_cell(cell: Cell, folder: Path, dataset: PPODataset, error_horizon: int, n_windows: int = 500) -> dict:
-    """The finished cell's record (``rows`` per fit, ``final_return``, ``wall_s``), run now unless it is on disk."""
+def _running_elsewhere(lock: Path) -> bool:
+    """Whether ``lock`` names a live process other than this one (a cell it is running)."""
+    try:
+        pid = int(lock.read_text())
+        os.kill(pid, 0)
+    except (FileNotFoundError, ValueError, ProcessLookupError):
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return pid != os.getpid()
+
+
+def run_cell(cell: Cell, folder: Path, dataset: PPODataset, error_horizon: int, n_windows: int = 500) -> dict | None:
+    """
+    The finished cell's record (``rows`` per fit, ``final_return``, ``wall_s``), run now unless it is on disk;
+    None while another process runs it (its ``<key>.running`` names a live pid: experiments sharing cells never run
+    one twice; a killed run's marker is stale and the cell is run again).
+    """
     path = folder / "cells" / f"{cell.key}.json"
     if path.exists():
         return json.loads(path.read_text())
+    lock = path.with_suffix(".running")
+    if _running_elsewhere(lock):
+        return None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(lock, str(os.getpid()))
+    try:
+        return _run(cell, path, dataset, error_horizon, n_windows)
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def run_cells(
+    cells: list[Cell], folder: Path, dataset: PPODataset, error_horizon: int, poll_seconds: float = 30.0
+) -> Iterator[tuple[Cell, dict]]:
+    """Every cell's record in order, except that a cell another process runs comes after the rest (waited for)."""
+    waiting = []
+    for cell in cells:
+        record = run_cell(cell, folder, dataset, error_horizon)
+        if record is None:
+            print(f"{cell.key}: running in another process, taken up later", flush=True)
+            waiting.append(cell)
+        else:
+            yield cell, record
+    for cell in waiting:
+        while (record := run_cell(cell, folder, dataset, error_horizon)) is None:
+            time.sleep(poll_seconds)
+        yield cell, record
+
+
+def _run(cell: Cell, path: Path, dataset: PPODataset, error_horizon: int, n_windows: int) -> dict:
     th.set_num_threads(1)
     settings = cell_settings(cell)
     windows = validation_windows(dataset, error_horizon, n_windows, np.random.default_rng(1))
@@ -140,7 +188,6 @@ def run_cell(cell: Cell, folder: Path, dataset: PPODataset, error_horizon: int, 
         "final_return": rows[-1]["return"] if rows else None,
         "wall_s": time.perf_counter() - start,
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, json.dumps(record, indent=1))
     print(f"{cell.key}: final return {record['final_return']}, {record['wall_s'] / 60:.1f} min", flush=True)
     return record

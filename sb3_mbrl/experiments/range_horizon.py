@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 
 from sb3_mbrl.common.files import save_figure_atomic, write_csv_atomic
-from sb3_mbrl.experiments.model_study import Cell, add_common_arguments, dataset_for, run_cell
+from sb3_mbrl.experiments.model_study import Cell, add_common_arguments, dataset_for, run_cells
 
 
 def plot(rows: list[dict], path: Path, args: argparse.Namespace) -> None:
@@ -55,10 +55,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     dataset = dataset_for(args)
     # cheapest first: network applications per plan, ceil(H / R)
     grid = sorted(((r, h) for r in args.ranges for h in args.horizons), key=lambda rh: (-(-rh[1] // rh[0]), rh))
+    cells = [Cell(args.env, "pcp", plan_range, horizon, args.seed, args.n_timesteps) for plan_range, horizon in grid]
     rows = []
-    for plan_range, horizon in grid:
-        cell = Cell(args.env, "pcp", plan_range, horizon, args.seed, args.n_timesteps)
-        record = run_cell(cell, args.log_folder, dataset, args.error_horizon)
+    for cell, record in run_cells(cells, args.log_folder, dataset, args.error_horizon):
+        plan_range, horizon = cell.plan_range, cell.horizon
         last = record["rows"][-1] if record["rows"] else {}
         rows.append(
             {
