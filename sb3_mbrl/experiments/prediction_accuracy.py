@@ -121,17 +121,26 @@ def errors_by_step(
 
 
 @th.no_grad()
-def prediction_cost(predictor: PlanConditionalPredictor, obs_dim: int, args: argparse.Namespace) -> dict:
-    """ms to predict ``--max-steps`` steps for ``--cost-plans`` plans (F_H's rollout, best of 3) and applications."""
+def prediction_costs(
+    predictors: dict[str, PlanConditionalPredictor], obs_dim: int, args: argparse.Namespace, repeats: int = 3
+) -> dict[str, dict]:
+    """
+    Per model: ms to predict ``--max-steps`` steps for ``--cost-plans`` plans (F_H's rollout, the best of
+    ``repeats``, the models timed in turn in each repeat, so that they share the machine's load alike) and the
+    network applications.
+    """
     states = th.randn(args.cost_plans, obs_dim)
-    plans = th.rand(args.cost_plans, args.max_steps, predictor.act_dim) * 2 - 1
-    predictor.rollout(states, plans)  # warm-up
-    times = []
-    for _ in range(3):
-        start = time.perf_counter()
-        predictor.rollout(states, plans)
-        times.append(time.perf_counter() - start)
-    return {"ms": 1000 * min(times), "applications": -(-args.max_steps // predictor.plan_range)}
+    plans = th.rand(args.cost_plans, args.max_steps, next(iter(predictors.values())).act_dim) * 2 - 1
+    times: dict[str, list[float]] = {name: [] for name in predictors}
+    for _ in range(repeats + 1):  # the first round warms up
+        for name, predictor in predictors.items():
+            start = time.perf_counter()
+            predictor.rollout(states, plans)
+            times[name].append(time.perf_counter() - start)
+    return {
+        name: {"ms": 1000 * min(times[name][1:]), "applications": -(-args.max_steps // predictor.plan_range)}
+        for name, predictor in predictors.items()
+    }
 
 
 def plot(
@@ -275,23 +284,25 @@ def main(argv: list[str] | None = None) -> dict:
     )
     windows = validation_windows(dataset, args.max_steps, args.eval_windows, np.random.default_rng(args.seed + 1))
     state_std = th.as_tensor(buffer.states().std(axis=0)).clamp(min=1e-6)
-    rows, losses, cost, summary = [], [], {}, []
+    rows, losses, errors, predictors = [], [], {}, {}
     for name in args.models:
-        predictor = trained(name, dataset, args)
-        x_errors, state_errors = errors_by_step(predictor, windows, x_progress, state_std)
-        for step, (x_error, state_error) in enumerate(zip(x_errors, state_errors), start=1):
+        predictor = predictors[name] = trained(name, dataset, args)
+        errors[name] = errors_by_step(predictor, windows, x_progress, state_std)
+        for step, (x_error, state_error) in enumerate(zip(*errors[name]), start=1):
             rows.append({"model": name, "step": step, "x_error": float(x_error), "state_error": float(state_error)})
         losses += [
             {"model": name, "step": 100 * (index + 1), "loss": loss}
             for index, loss in enumerate(predictor.training_losses)
         ]
-        cost[name] = prediction_cost(predictor, buffer.obs_dim, args)
+    cost = prediction_costs(predictors, buffer.obs_dim, args)
+    summary = []
+    for name, (x_errors, state_errors) in errors.items():
         summary.append(
             {
                 "model": name,
                 "label": label(name),
                 **cost[name],
-                "train_s": predictor.train_seconds,
+                "train_s": predictors[name].train_seconds,
                 **{f"x_error_{k}": float(x_errors[k - 1]) for k in (1, 10, 50, 100, 200) if k <= args.max_steps},
                 **{f"state_error_{k}": float(state_errors[k - 1]) for k in (1, 50, 100, 200) if k <= args.max_steps},
             }
