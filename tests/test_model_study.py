@@ -107,6 +107,9 @@ def test_online_cells_record_errors_and_returns_per_fit_and_are_shared(dataset_f
     cells = range_horizon.main([*common, "--ranges", "50", "--horizons", "50", "--out", str(tmp_path / "fig3")])
     assert "final return" not in capsys.readouterr().out  # the cell was reused, not run again
     assert cells[0]["return"] == record["final_return"] and (tmp_path / "fig3" / "range_horizon.png").exists()
+    # --report draws the finished cells and runs none
+    reported = range_horizon.main([*common, "--ranges", "10", "50", "--horizons", "50", "--report"])
+    assert [(row["range"], row["horizon"]) for row in reported] == [(50, 50)]
 
 
 def test_fit_error_callback_returns_are_the_episodes_of_the_fitted_model():

@@ -79,7 +79,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     # cheapest first: network applications per plan, ceil(H / R)
     order = sorted(cells, key=lambda key: (-(-args.horizon // cells[key].plan_range), key[1]))
     models = {cells[key]: key for key in order}
-    for cell, record in run_cells([cells[key] for key in order], args.log_folder, dataset, args.error_horizon):
+    for cell, record in run_cells(
+        [cells[key] for key in order], args.log_folder, dataset, args.error_horizon, report=args.report
+    ):
         model, seed = models[cell]
         rows += [{"model": model, "label": cell.label, "seed": seed, **row} for row in record["rows"]]
         fields = ["model", "label", "seed", "fit", "env_steps", "x_error", "state_error", "return", "n_episodes"]

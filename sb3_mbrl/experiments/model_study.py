@@ -149,9 +149,23 @@ def run_cell(cell: Cell, folder: Path, dataset: PPODataset, error_horizon: int, 
 
 
 def run_cells(
-    cells: list[Cell], folder: Path, dataset: PPODataset, error_horizon: int, poll_seconds: float = 30.0
+    cells: list[Cell],
+    folder: Path,
+    dataset: PPODataset,
+    error_horizon: int,
+    poll_seconds: float = 30.0,
+    report: bool = False,
 ) -> Iterator[tuple[Cell, dict]]:
-    """Every cell's record in order, except that a cell another process runs comes after the rest (waited for)."""
+    """
+    Every cell's record in order, except that a cell another process runs comes after the rest (waited for);
+    with ``report``, the finished cells only (nothing is run).
+    """
+    if report:
+        for cell in cells:
+            path = folder / "cells" / f"{cell.key}.json"
+            if path.exists():
+                yield cell, json.loads(path.read_text())
+        return
     waiting = []
     for cell in cells:
         record = run_cell(cell, folder, dataset, error_horizon)
@@ -213,6 +227,7 @@ def add_common_arguments(parser) -> None:
         default=None,
         help="where prediction_accuracy keeps the PPO dataset (default logs/prediction_accuracy/ENV)",
     )
+    parser.add_argument("--report", action="store_true", help="run nothing: draw the finished cells under -f")
     parser.add_argument(
         "-f",
         "--log-folder",

@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     grid = sorted(((r, h) for r in args.ranges for h in args.horizons), key=lambda rh: (-(-rh[1] // rh[0]), rh))
     cells = [Cell(args.env, "pcp", plan_range, horizon, args.seed, args.n_timesteps) for plan_range, horizon in grid]
     rows = []
-    for cell, record in run_cells(cells, args.log_folder, dataset, args.error_horizon):
+    for cell, record in run_cells(cells, args.log_folder, dataset, args.error_horizon, report=args.report):
         plan_range, horizon = cell.plan_range, cell.horizon
         last = record["rows"][-1] if record["rows"] else {}
         rows.append(
