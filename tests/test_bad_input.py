@@ -17,7 +17,7 @@ from tests.conftest import TINY, DiscreteObservationEnv, NonFiniteAfter, WalkToT
         (dict(objective="speed"), r"objective must be one of \['reward', 'x_progress'\] .*, got 'speed'"),
         (
             dict(predictor="gp"),
-            r"predictor must be one of \['mujoco', 'pcp', 'pe_pcp'\] or a Predictor subclass, got 'gp'",
+            r"predictor must be one of \['mujoco', 'pcp', 'pe_pcp', 'rnn'\] or a Predictor subclass, got 'gp'",
         ),
         (
             dict(planner="mppi"),

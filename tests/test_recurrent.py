@@ -117,9 +117,15 @@ def test_the_gradient_is_clipped_to_max_grad_norm():
     assert (after - before).norm().item() == pytest.approx(1e-3, rel=1e-3)
 
 
-def test_rnn_needs_plan_range_one():
+def test_rnn_needs_plan_range_one_and_valid_bptt_settings():
     with pytest.raises(ValueError, match="plan_range must be 1, got 5"):
         PCPMPC(env=short_swimmer(), predictor="rnn", **TINY)
+    with pytest.raises(ValueError, match="bptt_steps must be an int >= 1, got 0"):
+        RecurrentPredictor(2, 1, bptt_steps=0)
+    with pytest.raises(ValueError, match="curriculum_updates must be an int >= 0, got -1"):
+        RecurrentPredictor(2, 1, curriculum_updates=-1)
+    with pytest.raises(ValueError, match="max_grad_norm must be a finite number, got nan"):
+        RecurrentPredictor(2, 1, max_grad_norm=float("nan"))
 
 
 def test_rnn_pcpmpc_learns_plans_and_reloads_to_the_same_actions(tmp_path):
