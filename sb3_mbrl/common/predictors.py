@@ -335,10 +335,14 @@ class PlanConditionalPredictor(Predictor):
             samples = buffer.sample_windows(
                 batch_size, window_length, [window_length], rng, validation, include_terminal=False
             )
+        return self._to_tensors(samples)
+
+    def _to_tensors(self, arrays) -> Batch:
+        """numpy arrays of a batch as tensors on the model's device (floats as float32)."""
         device = self._device()
         return tuple(
             th.as_tensor(array, device=device, dtype=th.float32 if array.dtype.kind == "f" else None)
-            for array in samples
+            for array in arrays
         )
 
     def n_training_samples(self, buffer: TrajectoryBuffer) -> int:

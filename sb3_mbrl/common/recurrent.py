@@ -77,12 +77,7 @@ class RecurrentPredictor(PlanConditionalPredictor):
         self, buffer: TrajectoryBuffer, batch_size: int, rng: np.random.Generator, validation: bool = False
     ) -> Batch:
         """``(states, actions, rewards, mask, terminations)`` of ``sequence_length`` steps (``SequenceSamples``)."""
-        samples = buffer.sample_sequences(batch_size, self.sequence_length, rng, validation)
-        device = self._device()
-        return tuple(
-            th.as_tensor(array, device=device, dtype=th.float32 if array.dtype.kind == "f" else None)
-            for array in samples
-        )
+        return self._to_tensors(buffer.sample_sequences(batch_size, self.sequence_length, rng, validation))
 
     def loss(self, batch: Batch) -> th.Tensor:
         """

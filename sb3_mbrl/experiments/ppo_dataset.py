@@ -70,7 +70,10 @@ class XProgress:
         :param actions: the k actions, ``(..., k, act_dim)``
         :return: x_{t+k} - x_t, ``(...)``
         """
-        control = (actions**2).sum(axis=(-2, -1))
+        return self.from_control(returns, (actions**2).sum(axis=(-2, -1)))
+
+    def from_control(self, returns, control):
+        """The same from the summed squared actions ``control`` = sum ||a||^2 over the k steps, ``(...)``."""
         return self.dt / self.forward_weight * (returns + self.ctrl_weight * control)
 
 

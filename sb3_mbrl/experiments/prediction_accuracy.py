@@ -113,7 +113,7 @@ def errors_by_step(
     predicted_states, predicted_returns = predict_every_step(predictor, states[:, 0], actions)
     n_steps = actions.shape[1]
     control = (actions**2).sum(dim=-1).cumsum(dim=1)  # sum of ||a||^2 over the first k actions, (batch, K)
-    predicted_x = x_progress.dt / x_progress.forward_weight * (predicted_returns + x_progress.ctrl_weight * control)
+    predicted_x = x_progress.from_control(predicted_returns, control)
     x_errors = (predicted_x - (xs[:, 1:] - xs[:, :1])).abs().mean(dim=0)
     state_errors = ((predicted_states - states[:, 1:]) / state_std).pow(2).mean(dim=(0, 2))
     assert x_errors.shape == (n_steps,)
