@@ -30,5 +30,9 @@ setup(
         # rl_zoo3's enjoy imports it without declaring it
         "requests",
     ],
-    extras_require={"tests": ["pytest>=7", "pytest-xdist"]},
+    extras_require={
+        "tests": ["pytest>=7", "pytest-xdist"],
+        # --jobs N / --ray-address of compare and the sweeps; optuna (for -optimize) comes with rl_zoo3
+        "distributed": ["ray>=2.9"],
+    },
 )

@@ -13,9 +13,17 @@ side with PPO (paper Fig. 7):
 
     python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc pcpmpc-rnn pcpmpc-acp ppo --seeds 2
 
-A finished (algo, seed) run (its final model saved) is reused on rerun, when its budget is ``--n-timesteps``; an
-unfinished one is started again. ``--report`` trains nothing and draws the finished runs under ``-f`` as they are
-(seeds and budgets run as separate processes, an algo measured at a smaller budget).
+``--jobs N`` trains N (entry, seed) runs at a time as Ray tasks (``pip install -e ".[distributed]"``), on this
+machine or, with ``--ray-address``, on a Ray cluster whose nodes all see ``-f`` at the same path (shared storage):
+
+    python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc ppo --seeds 3 --jobs 6
+    python -m sb3_mbrl.compare --env Swimmer-v5 --algos pcpmpc ppo --seeds 3 --jobs 24 --ray-address auto
+
+Every run's zoo process gets ``--num-threads`` = ``--cpus-per-task`` (default 1), so that results do not depend on
+``--jobs``. A finished (algo, seed) run (its final model saved) is reused on rerun, when its budget is
+``--n-timesteps``; an unfinished one (failed, killed) is started again. ``--report`` trains nothing and draws the
+finished runs under ``-f`` as they are (seeds and budgets run as separate processes, an algo measured at a smaller
+budget).
 """
 
 import argparse
@@ -31,6 +39,7 @@ import numpy as np
 from stable_baselines3.common.monitor import load_results
 from stable_baselines3.common.results_plotter import X_WALLTIME, ts2xy, window_func
 
+from sb3_mbrl.common.distributed import TasksFailed, add_arguments, die_with_parent, resources_from, run_tasks
 from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.reference import reference_lines
 from sb3_mbrl.zoo import MPC_ALGOS
@@ -90,25 +99,37 @@ def finished(folder: Path, env_id: str) -> bool:
     return (folder / f"{env_id}.zip").exists() and (folder / "wall_clock.json").exists()
 
 
-def train(args: argparse.Namespace, entry: Entry, seed: int) -> Path:
-    """Train (entry, seed) through the zoo unless a finished run is there; returns the run folder."""
+def reused(args: argparse.Namespace, entry: Entry, seed: int) -> Path | None:
+    """The folder of a finished run of (entry, seed) at ``--n-timesteps``, else None (a clear error for another
+    budget)."""
+    folder = run_dir(args.log_folder, entry.label, args.env, seed, entry.algo)
+    if not finished(folder, args.env):
+        return None
+    budget = json.loads((folder / "wall_clock.json").read_text()).get("n_timesteps", args.n_timesteps)
+    if budget != args.n_timesteps:
+        raise ValueError(
+            f"{folder} holds a finished run of {budget} env steps, not --n-timesteps {args.n_timesteps}: give "
+            "another -f folder, or --report to draw the finished runs as they are"
+        )
+    print(f"{entry.label} seed {seed}: reusing {folder}")
+    return folder
+
+
+def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
+    """
+    Train ``job`` = (entry, seed) through the zoo, from scratch (an unfinished run is started again); returns the run
+    folder, marked finished by its ``wall_clock.json`` once the zoo has exited without error. On Ray the zoo's
+    output goes to ``train.log`` in the run's ``-f`` folder.
+    """
+    (entry, seed), resources = job, args.resources
     label, algo = entry.label, entry.algo
     folder = run_dir(args.log_folder, label, args.env, seed, algo)
-    if finished(folder, args.env):
-        budget = json.loads((folder / "wall_clock.json").read_text()).get("n_timesteps", args.n_timesteps)
-        if budget != args.n_timesteps:
-            raise ValueError(
-                f"{folder} holds a finished run of {budget} env steps, not --n-timesteps {args.n_timesteps}: give "
-                "another -f folder, or --report to draw the finished runs as they are"
-            )
-        print(f"{label} seed {seed}: reusing {folder}")
-        return folder
     log_folder = seed_folder(args.log_folder, label, seed)
-    shutil.rmtree(log_folder, ignore_errors=True)  # an unfinished run starts again
+    shutil.rmtree(log_folder, ignore_errors=True)
     command = [sys.executable, "-m", "sb3_mbrl.train", "--algo", algo, "--env", args.env, "--seed", str(seed)]
     command += ["-n", str(args.n_timesteps), "-f", str(log_folder)]
     command += ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes)]
-    command += ["--n-eval-envs", str(args.n_eval_envs)]
+    command += ["--n-eval-envs", str(args.n_eval_envs), "--num-threads", str(resources.cpus_per_task)]
     if algo in MPC_ALGOS:  # the dataset D, for studies of the models on it
         command.append("--save-replay-buffer")
     if args.conf_dir is not None and (args.conf_dir / f"{label}.yml").exists():
@@ -119,7 +140,18 @@ def train(args: argparse.Namespace, entry: Entry, seed: int) -> Path:
         command += ["--env-kwargs", *args.env_kwargs]
     print(f"{label} seed {seed}: {' '.join(command[1:])}", flush=True)
     start = time.perf_counter()
-    subprocess.run(command, check=True)
+    if resources.uses_ray:
+        log_folder.mkdir(parents=True)
+        log = log_folder / "train.log"
+        with log.open("w") as output:
+            code = subprocess.run(
+                command, stdout=output, stderr=subprocess.STDOUT, preexec_fn=die_with_parent
+            ).returncode
+        if code != 0:
+            tail = "\n".join(log.read_text().splitlines()[-15:])
+            raise RuntimeError(f"{label} seed {seed}: the zoo exited with {code}, its output in {log}:\n{tail}")
+    else:
+        subprocess.run(command, check=True)
     record = {"wall_s": time.perf_counter() - start, "n_timesteps": args.n_timesteps}
     write_atomic(folder / "wall_clock.json", json.dumps(record))  # marks it finished
     return folder
@@ -264,7 +296,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         action="store_true",
         help="train nothing: draw and tabulate the finished runs under -f (whatever their budget), skip the others",
     )
+    add_arguments(parser)
     args = parser.parse_args(argv)
+    args.resources = resources_from(args, parser)
+    # absolute: Ray workers do not share this process's working directory
+    args.log_folder, args.out = args.log_folder.resolve(), args.out.resolve()
+    if args.conf_dir is not None:
+        args.conf_dir = args.conf_dir.resolve()
     if args.n_eval_envs is None:
         args.n_eval_envs = args.eval_episodes
     for name in ("n_timesteps", "seeds", "eval_freq", "eval_episodes", "n_eval_envs"):
@@ -274,6 +312,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
     try:
         args.entries = [parse_entry(text) for text in args.algos]
+        args.entries = [Entry(e.label, e.algo, e.config and e.config.resolve()) for e in args.entries]
     except ValueError as error:
         parser.error(str(error))
     labels = [entry.label for entry in args.entries]
@@ -285,6 +324,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> list[dict]:
     args = parse_args(argv)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
+    failed = None
     if args.report:
         folders = {
             entry.label: [run_dir(args.log_folder, entry.label, args.env, seed, entry.algo) for seed in seeds]
@@ -298,12 +338,29 @@ def main(argv: list[str] | None = None) -> list[dict]:
         if not runs:
             raise SystemExit(f"--report: no finished run of {args.algos} under {args.log_folder}")
     else:
-        runs = {entry.label: [load_run(train(args, entry, seed)) for seed in seeds] for entry in args.entries}
+        folders = {(entry.label, seed): reused(args, entry, seed) for entry in args.entries for seed in seeds}
+        todo = [(entry, seed) for entry in args.entries for seed in seeds if folders[(entry.label, seed)] is None]
+        try:
+            for (entry, seed), folder in run_tasks(
+                train, todo, args.resources, describe=lambda job: f"{job[0].label} seed {job[1]}", shared={"args": args}
+            ):
+                folders[(entry.label, seed)] = folder
+        except TasksFailed as error:  # the finished runs are still drawn
+            failed = error
+        runs = {
+            entry.label: [load_run(folders[(entry.label, seed)]) for seed in seeds if folders[(entry.label, seed)]]
+            for entry in args.entries
+        }
+        runs = {label: label_runs for label, label_runs in runs.items() if label_runs}
+        if failed is not None and not runs:
+            raise SystemExit(str(failed))
     args.out.mkdir(parents=True, exist_ok=True)
     rows = summarize(runs)
     write_markdown(rows, args.out / "compare.md", args)
     plot(runs, args.out / "compare.png", args.env)
     print((args.out / "compare.md").read_text())
+    if failed is not None:
+        raise SystemExit(f"{failed}\nthe runs that finished are drawn in {args.out}")
     return rows
 
 

@@ -117,12 +117,56 @@ def check_config(path: str | Path) -> None:
             raise ValueError(f"{path}: unknown env id {key!r}{hint}; keys are env ids, 'default' or 'atari'")
 
 
+def check_shared_study(argv: list[str]) -> None:
+    """
+    ``-optimize`` workers of one study (``--storage``): the zoo seeds the optuna sampler with ``--seed``, so workers
+    given the same seed sample the same hyperparameters; warn (each needs its own ``--seed``, or none: a random one).
+    """
+    import warnings
+
+    optimizing = any(arg in ("-optimize", "--optimize-hyperparameters") for arg in argv)
+    if optimizing and option_value(argv, "--storage") is not None and option_value(argv, "--seed") is not None:
+        warnings.warn(
+            f"-optimize with --storage and --seed {option_value(argv, '--seed')}: every worker of a shared study "
+            "needs its own --seed (or none), else the workers sample the same hyperparameters",
+            stacklevel=2,
+        )
+
+
+def prepare_shared_storage(argv: list[str], attempts: int = 20) -> None:
+    """
+    Create the tables of an ``-optimize`` run's RDB ``--storage`` (``sqlite:///...``, ``postgresql://...``) before
+    the zoo opens it: workers started together on a new database otherwise race to create them and all but one
+    fail (``UNIQUE constraint failed: alembic_version``). A journal file (``--storage path.log``) needs nothing.
+    """
+    import random
+    import time
+
+    storage = option_value(argv, "--storage")
+    optimizing = any(arg in ("-optimize", "--optimize-hyperparameters") for arg in argv)
+    if not optimizing or storage is None or storage.endswith(".log"):
+        return
+    import optuna
+    import sqlalchemy.exc
+
+    for attempt in range(attempts):
+        try:
+            optuna.storages.RDBStorage(storage)
+            return
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.OperationalError):  # another worker is creating them
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.2 + random.random())
+
+
 def run(entry_point, project_config: bool = True) -> None:
     """
     Run a zoo command line (``rl_zoo3.train.train``, ``rl_zoo3.enjoy.enjoy``) with PCPMPC and PETS registered, and for
     training with this project's hyperparameter file (``enjoy`` reads the one saved with the run).
     """
     register()
+    check_shared_study(sys.argv[1:])
+    prepare_shared_storage(sys.argv[1:])
     if project_config:
         sys.argv = [sys.argv[0], *with_project_config(sys.argv[1:])]
         config = option_value(sys.argv[1:], *CONFIG_FLAGS)

@@ -108,7 +108,9 @@ def test_online_cells_record_errors_and_returns_per_fit_and_are_shared(dataset_f
     assert "final return" not in capsys.readouterr().out  # the cell was reused, not run again
     assert cells[0]["return"] == record["final_return"] and (tmp_path / "fig3" / "range_horizon.png").exists()
     # --report draws the finished cells and runs none
-    reported = range_horizon.main([*common, "--ranges", "10", "50", "--horizons", "50", "--report"])
+    reported = range_horizon.main(
+        [*common, "--ranges", "10", "50", "--horizons", "50", "--report", "--out", str(tmp_path / "report")]
+    )
     assert [(row["range"], row["horizon"]) for row in reported] == [(50, 50)]
 
 
@@ -156,3 +158,19 @@ def test_a_cell_another_process_runs_is_left_to_it(dataset_folder, tmp_path):
     finished.wait()
     lock.write_text(str(finished.pid))  # a killed run's marker: stale
     assert not _running_elsewhere(lock)
+
+
+def test_a_lock_of_another_host_is_alive_while_touched(tmp_path):
+    import os
+    import time
+
+    from sb3_mbrl.experiments import model_study
+
+    lock = tmp_path / "cell.running"
+    lock.write_text("another-node 12345")  # a Ray task on another node of a cluster, on shared storage
+    assert model_study._running_elsewhere(lock)
+    stale = time.time() - model_study.LOCK_STALE_SECONDS - 1
+    os.utime(lock, (stale, stale))  # its run died without removing it: stale
+    assert not model_study._running_elsewhere(lock)
+    lock.write_text(f"{os.uname().nodename} {os.getpid()}")  # this process's own lock
+    assert not model_study._running_elsewhere(lock)

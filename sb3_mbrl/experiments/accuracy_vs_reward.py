@@ -9,11 +9,13 @@ entry for the env, ``--seeds`` seeds, ``--n-timesteps`` env steps each. The erro
 episodes of ``prediction_accuracy``'s PPO dataset: the absolute error of the predicted distance travelled (left, the
 paper's left panel) and the state error (right; the paper's right panel is the error on plans of the candidate
 distribution, this one is on the PPO trajectories). Writes ``accuracy_vs_reward.csv`` and ``.png`` to ``--out``.
+``--jobs N`` runs N cells at a time as Ray tasks (``--ray-address`` on a cluster; ``model_study``).
 """
 
 import argparse
 from pathlib import Path
 
+from sb3_mbrl.common.distributed import resources_from
 from sb3_mbrl.common.files import save_figure_atomic, write_csv_atomic
 from sb3_mbrl.experiments.model_study import add_common_arguments, dataset_for, model_cell, run_cells
 
@@ -64,6 +66,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="default docs/accuracy_vs_reward/ENV")
     args = parser.parse_args(argv)
+    resources = resources_from(args, parser)
     try:
         cells = {
             (model, seed): model_cell(model, args.env, args.horizon, seed, args.n_timesteps)
@@ -79,11 +82,20 @@ def main(argv: list[str] | None = None) -> list[dict]:
     # cheapest first: network applications per plan, ceil(H / R)
     order = sorted(cells, key=lambda key: (-(-args.horizon // cells[key].plan_range), key[1]))
     models = {cells[key]: key for key in order}
-    for cell, record in run_cells(
-        [cells[key] for key in order], args.log_folder, dataset, args.error_horizon, report=args.report
-    ):
+    records = run_cells(
+        [cells[key] for key in order],
+        args.log_folder,
+        dataset,
+        args.error_horizon,
+        report=args.report,
+        resources=resources,
+    )
+    for cell, record in records:
         model, seed = models[cell]
         rows += [{"model": model, "label": cell.label, "seed": seed, **row} for row in record["rows"]]
+        rows.sort(
+            key=lambda row: (order.index((row["model"], row["seed"])), row["fit"])
+        )  # whatever order they finished
         fields = ["model", "label", "seed", "fit", "env_steps", "x_error", "state_error", "return", "n_episodes"]
         write_csv_atomic(args.out / "accuracy_vs_reward.csv", rows, fields)
         plot(rows, args.out / "accuracy_vs_reward.png", args)

@@ -8,9 +8,15 @@ Return of ground-truth MPC against the planning horizon (paper 3.2, Fig. 4; Appe
 
 Each (env, horizon, budget, seed) cell is one episode of ``PCPMPC(env, predictor="mujoco", planner=...)`` scored with
 the env's original reward. ``--budgets`` are model evaluations (plans scored) per timestep: each sets the planner's N
-to the largest whose budget fits (CEM: N x rounds; iCEM: its shrinking populations, kept elites and mean plan). A finished cell is written to ``<out>/cells/`` as soon as it ends (atomically) and skipped on rerun, so an
-interrupted sweep loses only the cell in progress; several processes may share one ``--out`` (each skips the cells
-the others finished). After every cell the CSV and PNG are rewritten from all cells.
+to the largest whose budget fits (CEM: N x rounds; iCEM: its shrinking populations, kept elites and mean plan). A
+finished cell is written to ``<out>/cells/`` as soon as it ends (atomically) and skipped on rerun, so an interrupted
+sweep loses only the cells in progress; several processes may share one ``--out`` (each skips the cells the others
+finished). After every cell the CSV and PNG are rewritten from all cells.
+
+``--jobs N`` runs N cells at a time as Ray tasks (``pip install -e ".[distributed]"``; ``--ray-address`` for a
+cluster), each with ``--cpus-per-task`` CPUs and as many MuJoCo rollout threads (unless ``--threads``):
+
+    python -m sb3_mbrl.experiments.horizon_sweep --all-envs --horizons 5 20 50 --jobs 8 --ray-address auto
 """
 
 import argparse
@@ -25,6 +31,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sb3_mbrl import PCPMPC
+from sb3_mbrl.common.distributed import TasksFailed, add_arguments, resources_from, run_tasks
 from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.mpc_algorithm import PLANNER_ARGUMENTS
 from sb3_mbrl.common.planners import PLANNERS, resolve_planner
@@ -350,7 +357,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, default=Path("runs/horizon_sweep"), help="cells, CSV and PNG go here")
     parser.add_argument("--name", default=None, help="CSV/PNG file stem (default: from the envs)")
     parser.add_argument("--report", action="store_true", help="run nothing: CSV and PNG from the finished cells")
+    add_arguments(parser)
     args = parser.parse_args(argv)
+    args.resources = resources_from(args, parser)
     for name in ("horizons", "seeds", "budgets"):
         if getattr(args, name) == []:
             parser.error(f"--{name} needs at least one value")
@@ -403,28 +412,54 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     if args.report:  # the finished cells only
         todo = []
     names = {cell_name(config) for config in configs}
-    with tqdm(total=len(todo), desc="cells", position=0, mininterval=5) as cell_bar:
-        for config in todo:
-            if (cell_dir / cell_name(config)).exists():  # finished meanwhile by another process on the same --out
-                cell_bar.update(1)
-                continue
-            cell_bar.set_postfix(env=config["env"], H=config["horizon"], seed=config["seed"])
-            with tqdm(total=config["episode_steps"], desc="steps", position=1, leave=False, mininterval=5) as step_bar:
-                result = run_cell(config, args.threads, step_bar)
-            write_atomic(cell_dir / cell_name(config), json.dumps(result, indent=1))
-            cell_bar.update(1)
+    resources = args.resources
+    # one job: the rollout threads of --threads (default all cores); on Ray: those of the task unless --threads
+    threads = (args.threads or resources.cpus_per_task) if resources.uses_ray else args.threads
+    shared = {"out": args.out.resolve(), "threads": threads, "step_bar": not resources.uses_ray}
+    failed = None
+    try:
+        for config, result in run_tasks(sweep_cell, todo, resources, _describe, shared, desc="cells"):
+            if not (cell_dir / cell_name(config)).exists():  # run on a node without this folder: kept here
+                write_atomic(cell_dir / cell_name(config), json.dumps(result, indent=1))
             tqdm.write(
-                f"{config['env']} {config['planner']} H={config['horizon']} N={config['n_candidates']} "
-                f"({config['evaluations_per_step']} evals/step) seed={config['seed']}: return {result['return']:.1f} "
-                f"in {result['steps']} steps, {result['planning_ms_per_step']:.0f} ms/step"
+                f"{_describe(config)}: return {result['return']:.1f} in {result['steps']} steps, "
+                f"{result['planning_ms_per_step']:.0f} ms/step"
             )
             write_results(args, names, stem)
+    except TasksFailed as error:  # the finished cells are still drawn
+        failed = error
     cells = write_results(args, names, stem)
     for env, lines in summarize(cells).items():
         for label, by_horizon in lines.items():
             row = ", ".join(f"H={h}: {mean:.1f}" for h, (mean, _, _) in by_horizon.items())
             print(f"{env} ({label}): {row}")
+    if failed is not None:
+        raise SystemExit(str(failed))
     return cells
+
+
+def _describe(config: dict[str, Any]) -> str:
+    return (
+        f"{config['env']} {config['planner']} H={config['horizon']} N={config['n_candidates']} "
+        f"({config['evaluations_per_step']} evals/step) seed={config['seed']}"
+    )
+
+
+def sweep_cell(config: dict[str, Any], out: Path, threads: int | None, step_bar: bool) -> dict[str, Any]:
+    """
+    The cell of ``config``: run (with a progress bar over its steps where ``step_bar``) and written to
+    ``<out>/cells/`` atomically, unless another process on the same ``--out`` finished it meanwhile.
+    """
+    path = out / "cells" / cell_name(config)
+    if path.exists():
+        return {**CELL_DEFAULTS, **json.loads(path.read_text())}
+    if step_bar:
+        with tqdm(total=config["episode_steps"], desc="steps", position=1, leave=False, mininterval=5) as steps:
+            result = run_cell(config, threads, steps)
+    else:
+        result = run_cell(config, threads)
+    write_atomic(path, json.dumps(result, indent=1))
+    return result
 
 
 def write_results(args: argparse.Namespace, names: set[str], stem: str) -> list[dict[str, Any]]:

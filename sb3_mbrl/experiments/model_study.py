@@ -14,6 +14,8 @@ so an interrupted experiment loses only the cell in progress and the two experim
 
 import json
 import os
+import socket
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
@@ -27,6 +29,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
 from sb3_mbrl import PCPMPC
+from sb3_mbrl.common.distributed import Resources, TasksFailed, add_arguments, run_tasks
 from sb3_mbrl.common.files import write_atomic
 from sb3_mbrl.experiments.ppo_dataset import PPODataset, XProgress, validation_windows
 from sb3_mbrl.zoo import hyperparams_dir, model_kwargs
@@ -116,23 +119,40 @@ def cell_settings(cell: Cell) -> dict:
     return {"n_envs": entry.get("n_envs", 4), "model": kwargs}
 
 
+# a lock another host holds is alive while its run touches it (every LOCK_HEARTBEAT_SECONDS); stale after this
+LOCK_STALE_SECONDS = 300.0
+LOCK_HEARTBEAT_SECONDS = 60.0
+
+
 def _running_elsewhere(lock: Path) -> bool:
-    """Whether ``lock`` names a live process other than this one (a cell it is running)."""
+    """
+    Whether ``lock`` ("host pid") names a live process other than this one (a cell it is running): on this host,
+    whether that pid is alive; on another host (a Ray cluster on shared storage), whether the lock was touched in the
+    last ``LOCK_STALE_SECONDS``.
+    """
     try:
-        pid = int(lock.read_text())
+        fields, age = lock.read_text().split(), time.time() - lock.stat().st_mtime
+        host, pid = (fields[0], int(fields[1])) if len(fields) == 2 else (socket.gethostname(), int(fields[0]))
+    except (FileNotFoundError, ValueError, IndexError):
+        return False
+    if host != socket.gethostname():
+        return age < LOCK_STALE_SECONDS
+    try:
         os.kill(pid, 0)
-    except (FileNotFoundError, ValueError, ProcessLookupError):
+    except ProcessLookupError:
         return False
     except PermissionError:  # alive, another user's
         return True
     return pid != os.getpid()
 
 
-def run_cell(cell: Cell, folder: Path, dataset: PPODataset, error_horizon: int, n_windows: int = 500) -> dict | None:
+def run_cell(
+    cell: Cell, folder: Path, dataset: PPODataset, error_horizon: int, n_windows: int = 500, threads: int = 1
+) -> dict | None:
     """
-    The finished cell's record (``rows`` per fit, ``final_return``, ``wall_s``), run now unless it is on disk;
-    None while another process runs it (its ``<key>.running`` names a live pid: experiments sharing cells never run
-    one twice; a killed run's marker is stale and the cell is run again).
+    The finished cell's record (``rows`` per fit, ``final_return``, ``wall_s``), run now (with ``threads`` torch
+    threads) unless it is on disk; None while another process runs it (its ``<key>.running`` names a live process:
+    experiments sharing cells never run one twice; a killed run's marker is stale and the cell is run again).
     """
     path = folder / "cells" / f"{cell.key}.json"
     if path.exists():
@@ -141,10 +161,18 @@ def run_cell(cell: Cell, folder: Path, dataset: PPODataset, error_horizon: int, 
     if _running_elsewhere(lock):
         return None
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(lock, str(os.getpid()))
+    write_atomic(lock, f"{socket.gethostname()} {os.getpid()}")
+    done = threading.Event()
+
+    def heartbeat() -> None:
+        while not done.wait(LOCK_HEARTBEAT_SECONDS):
+            lock.touch()
+
+    threading.Thread(target=heartbeat, daemon=True).start()
     try:
-        return _run(cell, path, dataset, error_horizon, n_windows)
+        return _run(cell, path, dataset, error_horizon, n_windows, threads)
     finally:
+        done.set()
         lock.unlink(missing_ok=True)
 
 
@@ -155,10 +183,12 @@ def run_cells(
     error_horizon: int,
     poll_seconds: float = 30.0,
     report: bool = False,
+    resources: Resources = Resources(),
 ) -> Iterator[tuple[Cell, dict]]:
     """
-    Every cell's record in order, except that a cell another process runs comes after the rest (waited for);
-    with ``report``, the finished cells only (nothing is run).
+    Every cell's record: in order with one job, as they finish with ``resources`` on Ray; a cell another process
+    runs comes after the rest (waited for). With ``report``, the finished cells only (nothing is run). A failed cell
+    is reported after the others (``SystemExit``), and runs again on the next call.
     """
     if report:
         for cell in cells:
@@ -166,22 +196,37 @@ def run_cells(
             if path.exists():
                 yield cell, json.loads(path.read_text())
         return
-    waiting = []
-    for cell in cells:
-        record = run_cell(cell, folder, dataset, error_horizon)
-        if record is None:
-            print(f"{cell.key}: running in another process, taken up later", flush=True)
-            waiting.append(cell)
-        else:
-            yield cell, record
-    for cell in waiting:
-        while (record := run_cell(cell, folder, dataset, error_horizon)) is None:
+    pending, failed, folder = list(cells), None, folder.resolve()  # absolute: Ray workers have their own cwd
+    shared = {"folder": folder, "dataset": dataset, "error_horizon": error_horizon, "threads": resources.cpus_per_task}
+    while pending:
+        path = {cell: folder / "cells" / f"{cell.key}.json" for cell in pending}
+        finished = [cell for cell in pending if path[cell].exists()]
+        for cell in finished:  # the finished ones first (the callers order their rows by cell)
+            yield cell, json.loads(path[cell].read_text())
+        done = set(finished)
+        free = [
+            cell for cell in pending if cell not in done and not _running_elsewhere(path[cell].with_suffix(".running"))
+        ]
+        try:
+            for cell, record in run_tasks(run_cell, free, resources, lambda cell: cell.key, shared, desc="cells"):
+                if record is not None:  # None: another process took it meanwhile
+                    if not path[cell].exists():  # run on a node without this folder: kept here
+                        write_atomic(path[cell], json.dumps(record, indent=1))
+                    done.add(cell)
+                    yield cell, record
+        except TasksFailed as error:
+            failed = error
+            done |= {cell for cell in free if cell.key in {key for key, _ in error.failures}}
+        pending = [cell for cell in pending if cell not in done]
+        if pending:
+            print(f"{', '.join(cell.key for cell in pending)}: running in another process, waited for", flush=True)
             time.sleep(poll_seconds)
-        yield cell, record
+    if failed is not None:
+        raise SystemExit(str(failed))
 
 
-def _run(cell: Cell, path: Path, dataset: PPODataset, error_horizon: int, n_windows: int) -> dict:
-    th.set_num_threads(1)
+def _run(cell: Cell, path: Path, dataset: PPODataset, error_horizon: int, n_windows: int, threads: int) -> dict:
+    th.set_num_threads(threads)
     settings = cell_settings(cell)
     windows = validation_windows(dataset, error_horizon, n_windows, np.random.default_rng(1))
     state_std = np.clip(dataset.buffer.states().std(axis=0), 1e-6, None)
@@ -228,6 +273,7 @@ def add_common_arguments(parser) -> None:
         help="where prediction_accuracy keeps the PPO dataset (default logs/prediction_accuracy/ENV)",
     )
     parser.add_argument("--report", action="store_true", help="run nothing: draw the finished cells under -f")
+    add_arguments(parser)
     parser.add_argument(
         "-f",
         "--log-folder",

@@ -7,11 +7,13 @@ Each (R, H) cell (``model_study``) is a PCPMPC run with f_R planning over H step
 2.2.1, where R does not divide H) on hyperparams/pcpmpc.yml's entry for the env, ``--n-timesteps`` env steps, one
 seed; its return is that of the episodes collected after the last fit. Cells are kept and reused (also those of
 ``accuracy_vs_reward``), cheapest first (the ACP's cost grows with H); the CSV and PNG are rewritten after each.
+``--jobs N`` runs N cells at a time as Ray tasks (``--ray-address`` on a cluster; ``model_study``).
 """
 
 import argparse
 from pathlib import Path
 
+from sb3_mbrl.common.distributed import resources_from
 from sb3_mbrl.common.files import save_figure_atomic, write_csv_atomic
 from sb3_mbrl.experiments.model_study import Cell, add_common_arguments, dataset_for, run_cells
 
@@ -47,6 +49,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="default docs/range_horizon/ENV")
     args = parser.parse_args(argv)
+    resources = resources_from(args, parser)
     for name in ("ranges", "horizons"):
         if min(getattr(args, name)) < 1:
             parser.error(f"--{name} must all be >= 1, got {getattr(args, name)}")
@@ -57,7 +60,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     grid = sorted(((r, h) for r in args.ranges for h in args.horizons), key=lambda rh: (-(-rh[1] // rh[0]), rh))
     cells = [Cell(args.env, "pcp", plan_range, horizon, args.seed, args.n_timesteps) for plan_range, horizon in grid]
     rows = []
-    for cell, record in run_cells(cells, args.log_folder, dataset, args.error_horizon, report=args.report):
+    records = run_cells(cells, args.log_folder, dataset, args.error_horizon, report=args.report, resources=resources)
+    for cell, record in records:
         plan_range, horizon = cell.plan_range, cell.horizon
         last = record["rows"][-1] if record["rows"] else {}
         rows.append(
@@ -71,6 +75,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 "wall_min": record["wall_s"] / 60,
             }
         )
+        rows.sort(key=lambda row: grid.index((row["range"], row["horizon"])))  # whatever order they finished in
         write_csv_atomic(args.out / "range_horizon.csv", rows)
         plot(rows, args.out / "range_horizon.png", args)
     print(f"wrote {args.out}/range_horizon.csv and .png ({len(rows)} cells)")
