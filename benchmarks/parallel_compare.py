@@ -4,11 +4,15 @@ whether both give the same results (every ``evaluations.npz`` of the one equal t
 
     python benchmarks/parallel_compare.py --algos pcpmpc ppo --seeds 2 --n-timesteps 30000 --jobs 2
 
-The two compares write to ``<work>/jobs1`` and ``<work>/jobsN`` (started afresh unless ``--keep``, so that both are
-timed from scratch); the table goes to ``--out`` (``parallel_compare.csv`` and ``.md``).
+The two compares write to ``<work>/jobs1`` and ``<work>/jobsN`` (started afresh, so that both are timed from
+scratch); the tables go to ``--out`` (``parallel_compare.csv``: the commands' wall-clock; ``_returns.csv``: per run,
+its final return and wall-clock either way; ``.md``). ``--report`` runs nothing and rewrites the tables from
+``<work>`` and the commands' wall-clock in ``parallel_compare.csv``.
 """
 
 import argparse
+import csv
+import json
 import shutil
 import subprocess
 import sys
@@ -32,14 +36,18 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--work", type=Path, default=Path("logs/parallel_compare"))
     parser.add_argument("--out", type=Path, default=Path("docs/parallel_compare"))
-    parser.add_argument("--keep", action="store_true", help="reuse the finished runs of an earlier call")
+    parser.add_argument("--report", action="store_true", help="run nothing: the tables from the finished runs")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     walls = {}
-    for jobs in (1, args.jobs):
+    if args.report:
+        with open(args.out / "parallel_compare.csv") as file:
+            walls = {
+                int(row["jobs"]): float(row["wall_min"]) * 60 for row in csv.DictReader(file) if row["jobs"].isdigit()
+            }
+    for jobs in () if args.report else (1, args.jobs):
         folder = args.work / f"jobs{jobs}"
-        if not args.keep:
-            shutil.rmtree(folder, ignore_errors=True)
+        shutil.rmtree(folder, ignore_errors=True)
         command = [sys.executable, "-m", "sb3_mbrl.compare", "--env", args.env, "--algos", *args.algos]
         command += ["--seeds", str(args.seeds), "--n-timesteps", str(args.n_timesteps), "--jobs", str(jobs)]
         command += ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes)]
@@ -54,14 +62,18 @@ def main() -> None:
     rows = []
     for algo in args.algos:
         for seed in range(args.seeds):
-            evaluations = [
-                np.load(run_dir(args.work / f"jobs{jobs}" / "runs", algo, args.env, seed, algo) / "evaluations.npz")
-                for jobs in (1, args.jobs)
+            folders = [
+                run_dir(args.work / f"jobs{jobs}" / "runs", algo, args.env, seed, algo) for jobs in (1, args.jobs)
             ]
+            evaluations = [np.load(folder / "evaluations.npz") for folder in folders]
+            run_walls = [json.loads((folder / "wall_clock.json").read_text())["wall_s"] for folder in folders]
             same = all(np.array_equal(evaluations[0][key], evaluations[1][key]) for key in evaluations[0].files)
             returns = [float(evaluation["results"][-1].mean()) for evaluation in evaluations]
             rows.append({"algo": algo, "seed": seed, "final_return_jobs1": returns[0], "identical": same})
             rows[-1][f"final_return_jobs{args.jobs}"] = returns[1]
+            rows[-1].update(
+                {"run_wall_s_jobs1": round(run_walls[0], 1), f"run_wall_s_jobs{args.jobs}": round(run_walls[1], 1)}
+            )
     ratio = walls[1] / walls[args.jobs]
     summary = [{"jobs": jobs, "wall_min": round(wall / 60, 2)} for jobs, wall in walls.items()]
     write_csv_atomic(args.out / "parallel_compare.csv", summary + [{"jobs": "ratio", "wall_min": round(ratio, 2)}])
@@ -75,11 +87,13 @@ def main() -> None:
         "",
         f"speed-up: {ratio:.2f}x",
         "",
-        f"| algo | seed | final eval return, --jobs 1 | --jobs {args.jobs} | evaluations.npz identical |",
-        "|---|---|---|---|---|",
+        f"| algo | seed | final eval return, --jobs 1 | --jobs {args.jobs} | evaluations.npz identical "
+        f"| run wall-clock (s), --jobs 1 | --jobs {args.jobs} |",
+        "|---|---|---|---|---|---|---|",
         *(
             f"| {row['algo']} | {row['seed']} | {row['final_return_jobs1']:.2f} | "
-            f"{row[f'final_return_jobs{args.jobs}']:.2f} | {row['identical']} |"
+            f"{row[f'final_return_jobs{args.jobs}']:.2f} | {row['identical']} | {row['run_wall_s_jobs1']} | "
+            f"{row[f'run_wall_s_jobs{args.jobs}']} |"
             for row in rows
         ),
     ]
