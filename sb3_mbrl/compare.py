@@ -125,7 +125,7 @@ def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
     label, algo = entry.label, entry.algo
     folder = run_dir(args.log_folder, label, args.env, seed, algo)
     log_folder = seed_folder(args.log_folder, label, seed)
-    shutil.rmtree(log_folder, ignore_errors=True)
+    shutil.rmtree(log_folder, ignore_errors=True)  # an unfinished run starts again
     command = [sys.executable, "-m", "sb3_mbrl.train", "--algo", algo, "--env", args.env, "--seed", str(seed)]
     command += ["-n", str(args.n_timesteps), "-f", str(log_folder)]
     command += ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes)]
@@ -151,7 +151,7 @@ def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
             tail = "\n".join(log.read_text().splitlines()[-15:])
             raise RuntimeError(f"{label} seed {seed}: the zoo exited with {code}, its output in {log}:\n{tail}")
     else:
-        subprocess.run(command, check=True)
+        subprocess.run(command, check=True, preexec_fn=die_with_parent)
     record = {"wall_s": time.perf_counter() - start, "n_timesteps": args.n_timesteps}
     write_atomic(folder / "wall_clock.json", json.dumps(record))  # marks it finished
     return folder
