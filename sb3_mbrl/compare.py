@@ -27,6 +27,7 @@ budget).
 """
 
 import argparse
+import contextlib
 import json
 import shutil
 import subprocess
@@ -70,7 +71,7 @@ def parse_entry(text: str) -> Entry:
                 f"--algos entry {text!r}: LABEL=ALGO:FILE.yml needs a label, an algo of {sorted(known)} and an "
                 "existing hyperparameter file"
             )
-        return Entry(label, algo, Path(config))
+        return Entry(label, algo, Path(config).resolve())  # absolute: Ray workers have their own cwd
     if text in known:
         return Entry(text, text)
     shipped = hyperparams_dir() / f"{text}.yml"
@@ -140,18 +141,16 @@ def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
         command += ["--env-kwargs", *args.env_kwargs]
     print(f"{label} seed {seed}: {' '.join(command[1:])}", flush=True)
     start = time.perf_counter()
-    if resources.uses_ray:
+    log = log_folder / "train.log" if resources.uses_ray else None  # on Ray, away from the other tasks' output
+    if log is not None:
         log_folder.mkdir(parents=True)
-        log = log_folder / "train.log"
-        with log.open("w") as output:
-            code = subprocess.run(
-                command, stdout=output, stderr=subprocess.STDOUT, preexec_fn=die_with_parent
-            ).returncode
-        if code != 0:
-            tail = "\n".join(log.read_text().splitlines()[-15:])
-            raise RuntimeError(f"{label} seed {seed}: the zoo exited with {code}, its output in {log}:\n{tail}")
-    else:
-        subprocess.run(command, check=True, preexec_fn=die_with_parent)
+    with log.open("w") if log is not None else contextlib.nullcontext() as output:
+        code = subprocess.run(
+            command, stdout=output, stderr=subprocess.STDOUT if output else None, preexec_fn=die_with_parent
+        ).returncode
+    if code != 0:
+        where = f"its output in {log}:\n" + "\n".join(log.read_text().splitlines()[-15:]) if log else "its output above"
+        raise RuntimeError(f"{label} seed {seed}: the zoo exited with {code}, {where}")
     record = {"wall_s": time.perf_counter() - start, "n_timesteps": args.n_timesteps}
     write_atomic(folder / "wall_clock.json", json.dumps(record))  # marks it finished
     return folder
@@ -211,7 +210,8 @@ def write_markdown(rows: list[dict], path: Path, args: argparse.Namespace) -> No
                 if args.report
                 else f"Each algo trained by `python -m sb3_mbrl.train` for {args.n_timesteps} env steps"
             )
-            + f", seeds {args.first_seed}..{args.first_seed + args.seeds - 1}; evaluation every {args.eval_freq} env steps,"
+            + f", seeds {args.first_seed}..{args.first_seed + args.seeds - 1}; evaluation every {args.eval_freq} env"
+            " steps,"
             f" {args.eval_episodes} deterministic episodes on {args.n_eval_envs} eval env(s) (the zoo's EvalCallback)."
             " Mean ± std over seeds."
         ),
@@ -312,7 +312,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
     try:
         args.entries = [parse_entry(text) for text in args.algos]
-        args.entries = [Entry(e.label, e.algo, e.config and e.config.resolve()) for e in args.entries]
     except ValueError as error:
         parser.error(str(error))
     labels = [entry.label for entry in args.entries]

@@ -117,6 +117,12 @@ def check_config(path: str | Path) -> None:
             raise ValueError(f"{path}: unknown env id {key!r}{hint}; keys are env ids, 'default' or 'atari'")
 
 
+def shared_study_storage(argv: list[str]) -> str | None:
+    """The ``--storage`` of an ``-optimize`` command line (a study several workers may share), else None."""
+    optimizing = any(arg in ("-optimize", "--optimize-hyperparameters") for arg in argv)
+    return option_value(argv, "--storage") if optimizing else None
+
+
 def check_shared_study(argv: list[str]) -> None:
     """
     ``-optimize`` workers of one study (``--storage``): the zoo seeds the optuna sampler with ``--seed``, so workers
@@ -124,8 +130,7 @@ def check_shared_study(argv: list[str]) -> None:
     """
     import warnings
 
-    optimizing = any(arg in ("-optimize", "--optimize-hyperparameters") for arg in argv)
-    if optimizing and option_value(argv, "--storage") is not None and option_value(argv, "--seed") is not None:
+    if shared_study_storage(argv) is not None and option_value(argv, "--seed") is not None:
         warnings.warn(
             f"-optimize with --storage and --seed {option_value(argv, '--seed')}: every worker of a shared study "
             "needs its own --seed (or none), else the workers sample the same hyperparameters",
@@ -142,9 +147,8 @@ def prepare_shared_storage(argv: list[str], attempts: int = 20) -> None:
     import random
     import time
 
-    storage = option_value(argv, "--storage")
-    optimizing = any(arg in ("-optimize", "--optimize-hyperparameters") for arg in argv)
-    if not optimizing or storage is None or storage.endswith(".log"):
+    storage = shared_study_storage(argv)
+    if storage is None or storage.endswith(".log"):
         return
     import optuna
     import sqlalchemy.exc

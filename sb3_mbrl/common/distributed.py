@@ -39,10 +39,11 @@ class Resources:
 
 
 class TasksFailed(RuntimeError):
-    """Some tasks failed (the others' results were all yielded first): ``failures`` is (task description, error)."""
+    """Some tasks failed (the others' results were all yielded first): ``tasks`` are they, ``failures`` their
+    (description, error)."""
 
-    def __init__(self, failures: list[tuple[str, str]]):
-        self.failures = failures
+    def __init__(self, tasks: list, failures: list[tuple[str, str]]):
+        self.tasks, self.failures = tasks, failures
         lines = [f"{description}: {(error.strip().splitlines() or [''])[-1]}" for description, error in failures]
         super().__init__(f"{len(failures)} task(s) failed (rerun to run them again):\n  " + "\n  ".join(lines))
 
@@ -145,6 +146,7 @@ def run_tasks(
     task failed.
     """
     shared = dict(shared or {})
+    failed: list[Task] = []
     failures: list[tuple[str, str]] = []
     with tqdm(total=len(tasks), desc=desc, mininterval=5) as bar:
 
@@ -154,6 +156,7 @@ def run_tasks(
             if succeeded:
                 tqdm.write(f"{done}: finished in {seconds / 60:.1f} min")
             else:
+                failed.append(task)
                 failures.append((describe(task), value))
                 tqdm.write(f"{done}: FAILED after {seconds / 60:.1f} min\n{value}")
             return succeeded
@@ -185,4 +188,4 @@ def run_tasks(
                 if finish(task, succeeded, value, seconds):
                     yield task, value
     if failures:
-        raise TasksFailed(failures)
+        raise TasksFailed(failed, failures)

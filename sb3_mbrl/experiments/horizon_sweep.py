@@ -419,7 +419,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     failed = None
     try:
         for config, result in run_tasks(sweep_cell, todo, resources, _describe, shared, desc="cells"):
-            if not (cell_dir / cell_name(config)).exists():  # run on a node without this folder: kept here
+            if not (cell_dir / cell_name(config)).exists():  # as soon as it ends, here whichever node ran it
                 write_atomic(cell_dir / cell_name(config), json.dumps(result, indent=1))
             tqdm.write(
                 f"{_describe(config)}: return {result['return']:.1f} in {result['steps']} steps, "
@@ -447,19 +447,16 @@ def _describe(config: dict[str, Any]) -> str:
 
 def sweep_cell(config: dict[str, Any], out: Path, threads: int | None, step_bar: bool) -> dict[str, Any]:
     """
-    The cell of ``config``: run (with a progress bar over its steps where ``step_bar``) and written to
-    ``<out>/cells/`` atomically, unless another process on the same ``--out`` finished it meanwhile.
+    The cell of ``config``: run (with a progress bar over its steps where ``step_bar``), unless another process on
+    the same ``--out`` finished it meanwhile (then read back). ``main`` writes it to ``<out>/cells/``.
     """
     path = out / "cells" / cell_name(config)
     if path.exists():
         return {**CELL_DEFAULTS, **json.loads(path.read_text())}
     if step_bar:
         with tqdm(total=config["episode_steps"], desc="steps", position=1, leave=False, mininterval=5) as steps:
-            result = run_cell(config, threads, steps)
-    else:
-        result = run_cell(config, threads)
-    write_atomic(path, json.dumps(result, indent=1))
-    return result
+            return run_cell(config, threads, steps)
+    return run_cell(config, threads)
 
 
 def write_results(args: argparse.Namespace, names: set[str], stem: str) -> list[dict[str, Any]]:

@@ -216,7 +216,7 @@ def run_cells(
                     yield cell, record
         except TasksFailed as error:
             failed = error
-            done |= {cell for cell in free if cell.key in {key for key, _ in error.failures}}
+            done |= set(error.tasks)  # not waited for: reported at the end, run again on the next call
         pending = [cell for cell in pending if cell not in done]
         if pending:
             print(f"{', '.join(cell.key for cell in pending)}: running in another process, waited for", flush=True)
