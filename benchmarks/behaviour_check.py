@@ -11,7 +11,10 @@ envs were given and the predictor's parameters, and compare two such records.
 draws of the planner's sampler, which the redesign made (same distribution C, another random stream).
 
 The hyperparameters are spelled out (the package defaults of issue 4: R=50, H=100, 3x256 SELU, N=50, K=5, 3 rounds,
-M=4), so that a change of the defaults does not change what is checked.
+M=4), so that a change of the defaults does not change what is checked. ``--package-defaults`` checks the
+algorithm's defaults of the day instead (``--algo pets`` for PETS), with the same script run against both trees:
+
+    PYTHONPATH=/tmp/before python benchmarks/behaviour_check.py run --package-defaults --algo pets --out /tmp/b.npz
 """
 
 import argparse
@@ -22,7 +25,7 @@ import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from sb3_mbrl import PCPMPC
+from sb3_mbrl import PCPMPC, PETS
 
 SETTINGS = dict(
     plan_range=50,
@@ -65,7 +68,13 @@ class RecordActions(VecEnvWrapper):
 def run(args: argparse.Namespace) -> None:
     th.set_num_threads(1)
     env = RecordActions(make_vec_env(args.env, n_envs=args.n_envs, seed=args.seed))
-    model = PCPMPC(env, seed=args.seed, **SETTINGS)
+    algorithm = {"pcpmpc": PCPMPC, "pets": PETS}[args.algo]
+    if args.package_defaults:
+        model = algorithm(env, seed=args.seed)
+    elif args.algo == "pcpmpc":
+        model = PCPMPC(env, seed=args.seed, **SETTINGS)
+    else:
+        raise SystemExit("--algo pets needs --package-defaults (the spelled-out settings are PCPMPC's)")
     started = time.time()
     model.learn(args.total_timesteps)
     # parameters and normalisers of the predictor, by name
@@ -104,6 +113,8 @@ def main(argv: list[str] | None = None) -> None:
     run_parser.add_argument("--total-timesteps", type=int, default=20_000)
     run_parser.add_argument("--seed", type=int, default=0)
     run_parser.add_argument("--out", required=True)
+    run_parser.add_argument("--algo", choices=["pcpmpc", "pets"], default="pcpmpc")
+    run_parser.add_argument("--package-defaults", action="store_true", help="the algorithm's defaults, not SETTINGS")
     compare_parser = commands.add_parser("compare")
     compare_parser.add_argument("before")
     compare_parser.add_argument("after")

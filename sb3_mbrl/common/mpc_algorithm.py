@@ -365,8 +365,7 @@ class MPCAlgorithm(BaseAlgorithm):
                 actions, self._plan_state = self.policy.plan(observations, self._plan_state, mask)
                 planning_seconds += time.perf_counter() - start
                 n_planned += 1
-            env_actions = self.policy.scale_action(actions).cpu().numpy()
-            new_obs, rewards, dones, infos = self.env.step(env_actions.reshape(self.n_envs, *self.action_space.shape))
+            new_obs, rewards, dones, infos = self.env.step(self.policy.env_actions(actions))
             self.num_timesteps += self.n_envs
             self._update_info_buffer(infos, dones)
             n_ended += self._record_step(actions.cpu().numpy(), new_obs, rewards, dones, infos)
@@ -425,14 +424,23 @@ class MPCAlgorithm(BaseAlgorithm):
             # the envs go on from their current observations as fresh segments
             self._open_episodes = [_open_episode(obs) for obs in np.asarray(self._last_obs)]
 
-    def dump_logs(self, iteration: int) -> None:
-        """Write the iteration's logs (stdout, TensorBoard)."""
+    def dump_logs(self, iteration: int = 0) -> None:
+        """
+        Write the logs (stdout, TensorBoard), as SB3's ``OnPolicyAlgorithm.dump_logs``; callbacks such as
+        ``LogEveryNTimesteps`` call it without an iteration.
+
+        :param iteration: iterations of Algorithm 1 so far in this ``learn``, logged as ``time/iterations`` when > 0
+        """
         time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
         fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
-        self.logger.record("time/iterations", iteration, exclude="tensorboard")
+        if iteration > 0:
+            self.logger.record("time/iterations", iteration, exclude="tensorboard")
         if self.ep_info_buffer:
             self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in self.ep_info_buffer]))
             self.logger.record("rollout/ep_len_mean", safe_mean([info["l"] for info in self.ep_info_buffer]))
+        if self.ep_success_buffer:
+            # filled from info["is_success"] at episode ends (SB3's _update_info_buffer)
+            self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
         self.logger.record("time/fps", fps)
         self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
@@ -455,21 +463,28 @@ class MPCAlgorithm(BaseAlgorithm):
         super().save(temporary, *args, **kwargs)
         os.replace(temporary, final)
 
-    def save_replay_buffer(self, path: str | pathlib.Path) -> None:
-        """Save the trajectory dataset D (``.pkl``) atomically, so that training can resume where it stopped."""
+    def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """
+        Save the trajectory dataset D (``.pkl``), so that training can resume where it stopped: to a path
+        atomically (an interrupted save leaves the previous file intact), or into an open binary file.
+        """
+        if isinstance(path, io.BufferedIOBase):
+            return save_to_pkl(path, self.replay_buffer, self.verbose)
         final = _with_suffix(path, "pkl")
         temporary = final.with_name(f".{final.name}.{os.getpid()}.tmp")
         save_to_pkl(temporary, self.replay_buffer, self.verbose)
         os.replace(temporary, final)
 
-    def load_replay_buffer(self, path: str | pathlib.Path, truncate_last_traj: bool = True) -> None:
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         """
-        Load a trajectory dataset saved by ``save_replay_buffer``. ``truncate_last_traj`` is accepted for SB3's and
+        Load a trajectory dataset saved by ``save_replay_buffer``, from a path or an open binary file.
+        ``truncate_last_traj`` is accepted for SB3's and
         the zoo's signature and has nothing to do: the dataset only ever holds whole (ended or truncated) episodes.
         """
         buffer = load_from_pkl(path, self.verbose)
         if not isinstance(buffer, TrajectoryBuffer):
-            raise TypeError(f"{path} does not hold a TrajectoryBuffer but a {type(buffer).__name__}")
+            source = path if isinstance(path, (str, pathlib.Path)) else "the file"
+            raise TypeError(f"{source} does not hold a TrajectoryBuffer but a {type(buffer).__name__}")
         if (buffer.obs_dim, buffer.act_dim) != (self.policy.obs_dim, self.policy.act_dim):
             raise ValueError(
                 f"the dataset has obs_dim={buffer.obs_dim}, act_dim={buffer.act_dim}; "

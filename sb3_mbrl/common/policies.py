@@ -63,8 +63,9 @@ class MPCPolicy(BasePolicy):
         predictor with several particles per plan: the probabilistic ensemble); 0: the mean
     :param net_arch: hidden layers of a learned predictor (its default if None)
     :param activation_fn: activation of a learned predictor (paper: SELU)
-    :param optimizer_class: optimizer of a learned predictor (paper: AMSGrad)
-    :param optimizer_kwargs: its keyword arguments
+    :param optimizer_class: optimizer of a learned predictor (default Adam, with ``amsgrad=True`` unless
+        ``optimizer_kwargs`` are given: the paper's AMSGrad)
+    :param optimizer_kwargs: its keyword arguments (besides the learning rate); a class other than Adam gets only these
     """
 
     def __init__(
@@ -86,7 +87,8 @@ class MPCPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
     ):
         if optimizer_kwargs is None:
-            optimizer_kwargs = {"amsgrad": True}
+            # the paper's AMSGrad when Adam is the choice; any other optimizer gets only what the user gives it
+            optimizer_kwargs = {"amsgrad": True} if optimizer_class is th.optim.Adam else {}
         super().__init__(
             observation_space, action_space, optimizer_class=optimizer_class, optimizer_kwargs=optimizer_kwargs
         )
@@ -122,12 +124,19 @@ class MPCPolicy(BasePolicy):
                 self.predictor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
             )
         self.observation_dtype = self.predictor.observation_dtype
-        self.register_buffer("action_low", th.as_tensor(action_space.low, dtype=th.float32).reshape(-1))
-        self.register_buffer("action_high", th.as_tensor(action_space.high, dtype=th.float32).reshape(-1))
+        # copies: loading parameters into these buffers must never write into the env's action space
+        self.register_buffer("action_low", th.tensor(action_space.low, dtype=th.float32).reshape(-1))
+        self.register_buffer("action_high", th.tensor(action_space.high, dtype=th.float32).reshape(-1))
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
+        # 1-D Box observations only: there are no images to normalise
+        data.pop("normalize_images", None)
         data.update(
+            # a policy loaded alone (``MPCPolicy.load``) gets SB3's dummy schedule, as SB3's own policies do
+            lr_schedule=self._dummy_schedule,
+            optimizer_class=self.optimizer_class,
+            optimizer_kwargs=self.optimizer_kwargs,
             predictor_class=self.predictor_class,
             predictor_kwargs=self.predictor_kwargs,
             planner_class=self.planner_class,
@@ -194,6 +203,18 @@ class MPCPolicy(BasePolicy):
         """Planner space [-1, 1] -> action space [low, high]."""
         return scale_action(action, self.action_low, self.action_high)
 
+    def env_actions(self, action: th.Tensor) -> np.ndarray:
+        """
+        Planner space [-1, 1] -> what the env is given: ``scale_action`` as an array of the action space's dtype,
+        clipped to its bounds (a float64 space's bounds need not be float32 numbers).
+
+        :param action: ``(n_envs, act_dim)``
+        :return: ``(n_envs, *action_space.shape)``
+        """
+        actions = self.scale_action(action).cpu().numpy().reshape((-1, *self.action_space.shape))
+        space = self.action_space
+        return np.clip(actions.astype(space.dtype, copy=False), space.low, space.high)
+
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         observation = observation.to(self.observation_dtype)
         actions, _ = self.plan(observation, generator=self._generator(deterministic, observation))
@@ -227,6 +248,12 @@ class MPCPolicy(BasePolicy):
         :return: actions in the action space and the new state
         """
         self.set_training_mode(False)
+        # as SB3's policies: the Gymnasium API's (obs, info) from env.reset() is not an observation
+        if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
+            raise ValueError(
+                "observation is a tuple (obs, info), not an array: you are probably mixing the Gymnasium API with "
+                "SB3's VecEnv API: `obs, info = env.reset()` (Gymnasium) vs `obs = vec_env.reset()` (VecEnv); pass obs"
+            )
         obs_tensor, vectorized_env = self.obs_to_tensor(observation)
         obs_tensor = obs_tensor.to(self.observation_dtype)
         if not th.isfinite(obs_tensor).all():
@@ -248,7 +275,7 @@ class MPCPolicy(BasePolicy):
                     warm_start = warm_start_mask = None
         generator = self._generator(deterministic, obs_tensor, warm_start, warm_start_mask)
         actions, planner_state = self.plan(obs_tensor, warm_start, warm_start_mask, generator)
-        actions = self.scale_action(actions).cpu().numpy().reshape((-1, *self.action_space.shape))
+        actions = self.env_actions(actions)
         if not vectorized_env:
             actions = actions.squeeze(axis=0)
         return actions, planner_state.cpu().numpy()
