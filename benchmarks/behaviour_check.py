@@ -15,9 +15,13 @@ M=4), so that a change of the defaults does not change what is checked. ``--pack
 algorithm's defaults of the day instead (``--algo pets`` for PETS), with the same script run against both trees:
 
     PYTHONPATH=/tmp/before python benchmarks/behaviour_check.py run --package-defaults --algo pets --out /tmp/b.npz
+
+Where the package has ``planning_dtype``, the run plans in float32 (``--planning-dtype``), the path every model took
+before that setting existed; ``--planning-dtype default`` with ``--package-defaults`` takes the package's default.
 """
 
 import argparse
+import inspect
 import time
 
 import numpy as np
@@ -69,10 +73,12 @@ def run(args: argparse.Namespace) -> None:
     th.set_num_threads(1)
     env = RecordActions(make_vec_env(args.env, n_envs=args.n_envs, seed=args.seed))
     algorithm = {"pcpmpc": PCPMPC, "pets": PETS}[args.algo]
+    # the float32 planning path (the only one before planning_dtype existed), where the package has the setting
+    dtype = {"planning_dtype": args.planning_dtype} if "planning_dtype" in inspect.signature(algorithm).parameters else {}
     if args.package_defaults:
-        model = algorithm(env, seed=args.seed)
+        model = algorithm(env, seed=args.seed, **({} if args.planning_dtype == "default" else dtype))
     elif args.algo == "pcpmpc":
-        model = PCPMPC(env, seed=args.seed, **SETTINGS)
+        model = PCPMPC(env, seed=args.seed, **SETTINGS, **dtype)
     else:
         raise SystemExit("--algo pets needs --package-defaults (the spelled-out settings are PCPMPC's)")
     started = time.time()
@@ -115,6 +121,9 @@ def main(argv: list[str] | None = None) -> None:
     run_parser.add_argument("--out", required=True)
     run_parser.add_argument("--algo", choices=["pcpmpc", "pets"], default="pcpmpc")
     run_parser.add_argument("--package-defaults", action="store_true", help="the algorithm's defaults, not SETTINGS")
+    run_parser.add_argument(
+        "--planning-dtype", default="float32", help="given where the package has it; 'default': its default"
+    )
     compare_parser = commands.add_parser("compare")
     compare_parser.add_argument("before")
     compare_parser.add_argument("after")

@@ -3,6 +3,7 @@
 import argparse
 import ast
 import csv
+import time
 from pathlib import Path
 
 
@@ -75,3 +76,17 @@ def write_rows(path: str | Path, rows: list[dict]) -> None:
         writer.writeheader()
         writer.writerows(rows)
     print(f"wrote {path}")
+
+
+def timed(fn, repeats: int, budget_s: float = 20.0, statistic=min) -> float:
+    """``statistic`` (min, or np.median) of the wall seconds of ``fn()`` over up to ``repeats`` runs after a warm-up
+    (at least one run; stops after ``budget_s``)."""
+    fn()
+    times, started = [], time.perf_counter()
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+        if time.perf_counter() - started > budget_s:
+            break
+    return float(statistic(times))

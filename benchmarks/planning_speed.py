@@ -11,34 +11,22 @@ second (n_envs * N * H * rounds / time), and the FLOP rate of the scoring alone 
 
 import argparse
 import csv
-import time
 
 import torch as th
 from gymnasium import spaces
 from torch import nn
+
+from common import timed
 
 from sb3_mbrl.pcpmpc.policies import PCPMPCPolicy
 
 NETS = {"default 3x256": [256, 256, 256], "paper 9x1000": [1000] * 9}
 
 
-def best_time(fn, repeats: int, budget_s: float = 20.0) -> float:
-    """Smallest wall time of ``fn()`` over up to ``repeats`` runs (at least one, stops after ``budget_s``)."""
-    fn()  # warm-up
-    times, started = [], time.perf_counter()
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-        if time.perf_counter() - started > budget_s:
-            break
-    return min(times)
-
-
 def matmul_rate(device: str, size: int = 2048) -> float:
     """FLOP/s of a square fp32 GEMM."""
     a, b = th.randn(size, size, device=device), th.randn(size, size, device=device)
-    seconds = best_time(lambda: th.mm(a, b), repeats=10)
+    seconds = timed(lambda: th.mm(a, b), repeats=10)
     return 2 * size**3 / seconds
 
 
@@ -82,11 +70,11 @@ def main() -> None:
                     observations = th.randn(n_envs, args.obs_dim, device=args.device)
                     _, elites = policy.plan(observations)
                     repeats = 20 if plan_range > 1 else 3
-                    plan_s = best_time(lambda: policy.plan(observations, elites), repeats)
+                    plan_s = timed(lambda: policy.plan(observations, elites), repeats)
                     plans = policy.planner.sampler.sample(
                         n_envs, policy.planner.n_candidates, args.horizon, args.device
                     )
-                    score_s = best_time(lambda: policy.score(observations, plans), repeats)
+                    score_s = timed(lambda: policy.score(observations, plans), repeats)
                     n_calls = -(-args.horizon // plan_range)
                     flops = n_calls * forward_flops(policy, n_envs * policy.planner.n_candidates)
                     plan_steps = n_envs * policy.planner.n_candidates * args.horizon * policy.planner.n_iterations

@@ -91,6 +91,8 @@ class TrajectoryBuffer:
         self.is_validation: list[bool] = []
         self.terminated: list[bool] = []
         self.n_episodes_added = 0
+        # transitions ever added, those dropped beyond buffer_size included
+        self.n_transitions_added = 0
         self._flat_cache: dict[bool, _FlatSplit] = {}
 
     def __len__(self) -> int:
@@ -133,6 +135,7 @@ class TrajectoryBuffer:
         self.episodes.append((states, actions, rewards))
         self.terminated.append(bool(terminated))
         self.n_episodes_added += 1
+        self.n_transitions_added += len(actions)
         while self.n_transitions > self.buffer_size and len(self.episodes) > 1:
             self.episodes.pop(0)
             self.is_validation.pop(0)
@@ -287,4 +290,5 @@ class TrajectoryBuffer:
     def __setstate__(self, state: dict) -> None:
         # datasets saved before episodes were marked terminated: none was
         state.setdefault("terminated", [False] * len(state["episodes"]))
+        state.setdefault("n_transitions_added", sum(len(actions) for _, actions, _ in state["episodes"]))
         self.__dict__.update(state)

@@ -12,6 +12,7 @@ from torch import nn
 
 from sb3_mbrl.common.buffers import TrajectoryBuffer
 from sb3_mbrl.common.checks import check_int
+from sb3_mbrl.common.planning import PlanningNetwork
 from sb3_mbrl.common.predictors import Batch, PlanConditionalPredictor, Rollout
 
 PROPAGATIONS = ("ts_inf", "ts_1")
@@ -128,9 +129,18 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
             self.max_log_var = nn.Parameter(th.full((self.output_dim,), 0.5))
             self.min_log_var = nn.Parameter(th.full((self.output_dim,), -10.0))
 
+    def planning_layers(self) -> tuple[list[nn.Module], list[nn.Module | None]]:
+        """Hidden layers, and the heads (mean, log-variance, termination) on the last of them."""
+        hidden = [layer for layer in self.trunk if isinstance(layer, EnsembleLinear)]
+        return hidden, [self.mean_head, self.log_var_head, self.termination_head]
+
     # ------------------------------------------------------------------ the members
     def forward_normalized(
-        self, states: th.Tensor, actions: th.Tensor, n_steps: th.Tensor | int | None = None
+        self,
+        states: th.Tensor,
+        actions: th.Tensor,
+        n_steps: th.Tensor | int | None = None,
+        network: PlanningNetwork | None = None,
     ) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None]:
         """
         # f_R^m(s_t, a_t..a_{t+R'-1}) = N(mu_m, sigma_m^2) for every member m, in normalised units
@@ -138,9 +148,16 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
         :param states: ``(ensemble_size, batch, obs_dim)``: row block m goes through member m
         :param actions: ``(ensemble_size, batch, R', act_dim)``
         :param n_steps: R' per row ``(ensemble_size, batch)`` or for all rows
+        :param network: the planning copy to run instead of the modules; it computes the log-variance only when
+            particles are drawn (``sample``)
         :return: mean and log-variance (None when not ``probabilistic``) ``(ensemble_size, batch, output_dim)``, and
-            the termination logit ``(ensemble_size, batch)`` (None while no termination has been seen)
+            the termination logit ``(ensemble_size, batch)`` (None while no termination has been seen), float32
         """
+        if network is not None:
+            heads = [0] + [1] * self.sample + [2] * self.learns_termination
+            outputs = dict(zip(heads, network(self._features(states, actions, n_steps), heads)))
+            log_var = soft_clamp(outputs[1], self.min_log_var, self.max_log_var) if self.sample else None
+            return outputs[0], log_var, outputs[2][..., 0] if self.learns_termination else None
         hidden = self.trunk(self._features(states, actions, n_steps))
         mean = self.mean_head(hidden)
         log_var = None
@@ -155,16 +172,18 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
         actions: th.Tensor,
         n_steps: th.Tensor | int | None = None,
         generator: th.Generator | None = None,
+        network: PlanningNetwork | None = None,
     ) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None]:
         """
         One draw (``sample``) or the mean of every member's prediction, in the state's units.
 
         :param states: ``(ensemble_size, batch, obs_dim)``
         :param actions: ``(ensemble_size, batch, R', act_dim)``
+        :param network: the planning copy to run instead of the modules
         :return: s~_{t+R'} ``(ensemble_size, batch, obs_dim)``, the summed reward ``(ensemble_size, batch)`` (None
             without reward head) and the probability of terminating within the R' steps (None while none was seen)
         """
-        mean, log_var, termination_logit = self.forward_normalized(states, actions, n_steps)
+        mean, log_var, termination_logit = self.forward_normalized(states, actions, n_steps, network)
         if self.sample:
             noise = th.randn(mean.shape, generator=generator, device=mean.device)
             mean = mean + th.exp(0.5 * log_var) * noise
@@ -184,12 +203,19 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
         rows = th.arange(n_rows, device=device).reshape(-1, self.ensemble_size)
         return rows.T.reshape(-1)
 
-    def rollout(self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> Rollout:
+    def rollout(
+        self,
+        states: th.Tensor,
+        plans: th.Tensor,
+        generator: th.Generator | None = None,
+        network: PlanningNetwork | None = None,
+    ) -> Rollout:
         """
         # F_H by trajectory sampling: P particles per plan, f_R^{m(p)} applied ceil(H / R) times to each particle
 
         :param states: ``(batch, obs_dim)``
         :param plans: ``(batch, horizon, act_dim)``
+        :param network: the planning copy to run instead of the modules
         :return: s~_{t+H} ``(batch, n_particles, obs_dim)`` and returns ``(batch, n_particles)`` (or None)
         """
         batch, horizon = plans.shape[:2]
@@ -204,7 +230,7 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
             chunk = plans[order, start : start + self.plan_range]
             grouped = particles[order].reshape(self.ensemble_size, -1, self.obs_dim)
             next_states, reward_sums, termination = self(
-                grouped, chunk.reshape(self.ensemble_size, -1, *chunk.shape[1:]), generator=generator
+                grouped, chunk.reshape(self.ensemble_size, -1, *chunk.shape[1:]), generator=generator, network=network
             )
             particles = _ungroup(next_states, order)
             if reward_sums is not None:

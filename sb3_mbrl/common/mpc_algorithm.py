@@ -9,6 +9,7 @@ hyperparameters make (``_predictor_kwargs``) and which of its attributes set the
 import copy
 import inspect
 import io
+import math
 import os
 import pathlib
 import sys
@@ -30,10 +31,14 @@ from stable_baselines3.common.vec_env.patch_gym import _patch_env
 from sb3_mbrl.common.buffers import TrajectoryBuffer
 from sb3_mbrl.common.checks import check_float, check_int
 from sb3_mbrl.common.planners import Planner, resolve_planner
+from sb3_mbrl.common.planning import resolve_planning_dtype
 from sb3_mbrl.common.policies import MPCPolicy, resolve_objective, resolve_predictor
 from sb3_mbrl.common.predictors import Predictor
 
 SelfMPCAlgorithm = TypeVar("SelfMPCAlgorithm", bound="MPCAlgorithm")
+
+# fit_schedule values: the paper's n_epochs passes over D, or gradient steps per new transition
+FIT_SCHEDULES = ("epochs", "per_step")
 
 # planner constructor argument -> the algorithm's argument that sets it (PCPMPC's and PETS's names)
 PLANNER_ARGUMENTS = {
@@ -69,6 +74,18 @@ class MPCAlgorithm(BaseAlgorithm):
     :param early_stopping_patience: stop a fit when the loss on held-out episodes has not improved (by 1% of its
         magnitude) for this many epochs, and keep the parameters of its best epoch (mbrl-lib's patience); None:
         always ``n_epochs``
+    :param fit_schedule: how long a fit is: ``"epochs"``, ``n_epochs`` passes over D's training samples (the
+        paper's; a fit's cost grows with D); ``"per_step"``, ``fit_updates_per_step`` gradient steps per transition
+        added to D since the last fit (the cost per env step does not grow with D), in rounds of one pass over D
+        (at most) for the loss and early stopping; every fit continues from the last one's weights
+    :param fit_updates_per_step: gradient steps per new transition with ``fit_schedule="per_step"``
+    :param planning_dtype: the dtype the learned network plans in: ``"float32"``, ``"bfloat16"`` (a copy of the
+        weights made once per fit; normalisation, the state update and the returns stay float32), or ``"auto"``:
+        bfloat16 where the device multiplies it fast (a CPU with AMX or AVX-512 BF16, a CUDA device that supports
+        it), float32 elsewhere
+    :param compile_planning: compile the planning network with ``torch.compile`` (about 20 s once per process;
+        logged as ``rollout/planning_compile_s``); the batch dimension is dynamic, so changing populations do not
+        recompile
     """
 
     policy_aliases: ClassVar[dict[str, type[MPCPolicy]]] = {"MlpPolicy": MPCPolicy}
@@ -95,6 +112,10 @@ class MPCAlgorithm(BaseAlgorithm):
         buffer_size: int = 1_000_000,
         validation_fraction: float = 0.1,
         early_stopping_patience: int | None = None,
+        fit_schedule: str = "epochs",
+        fit_updates_per_step: float = 0.5,
+        planning_dtype: str = "auto",
+        compile_planning: bool = False,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -123,6 +144,12 @@ class MPCAlgorithm(BaseAlgorithm):
         check_float("validation_fraction", validation_fraction, below=1.0)
         if early_stopping_patience is not None:
             check_int("early_stopping_patience", early_stopping_patience)
+        if fit_schedule not in FIT_SCHEDULES:
+            raise ValueError(f"fit_schedule must be one of {FIT_SCHEDULES}, got {fit_schedule!r}")
+        check_float("fit_updates_per_step", fit_updates_per_step)
+        resolve_planning_dtype(planning_dtype, "cpu")
+        if not isinstance(compile_planning, bool):
+            raise ValueError(f"compile_planning must be True or False, got {compile_planning!r}")
         if env is not None:
             env = self.predictor_class.prepare_env(_make_env(env))
             _check_env(env, buffer_size)
@@ -157,6 +184,12 @@ class MPCAlgorithm(BaseAlgorithm):
         self.buffer_size = buffer_size
         self.validation_fraction = validation_fraction
         self.early_stopping_patience = early_stopping_patience
+        self.fit_schedule = fit_schedule
+        self.fit_updates_per_step = fit_updates_per_step
+        self.planning_dtype = planning_dtype
+        self.compile_planning = compile_planning
+        # D's transitions ever added when the last fit started (fit_schedule="per_step" fits on what came since)
+        self._transitions_at_last_fit = 0
 
     @abstractmethod
     def _predictor_kwargs(self) -> dict[str, Any]:
@@ -223,6 +256,9 @@ class MPCAlgorithm(BaseAlgorithm):
             objective=self.objective,
             x_index=self.x_index,
             planning_action_noise=self.planning_action_noise,
+            # "auto" is resolved for the device the model is set up on (again at every load)
+            planning_dtype=resolve_planning_dtype(self.planning_dtype, self.device),
+            compile_planning=self.compile_planning,
             **policy_kwargs,
         ).to(self.device)
         self.replay_buffer = TrajectoryBuffer(
@@ -298,16 +334,16 @@ class MPCAlgorithm(BaseAlgorithm):
         self._update_learning_rate(policy.optimizer)
         last_good = copy.deepcopy((predictor.state_dict(), policy.optimizer.state_dict()))
         predictor.fit_normalizers(buffer, self._rng)
-        n_batches = max(1, -(-n_samples // self.batch_size))
         stopper = _EarlyStopping(self, self.early_stopping_patience)
-        losses = []
-        for _ in range(self.n_epochs):
+        losses, n_steps = [], 0
+        for round_steps in self._fit_rounds(n_samples):
             epoch_loss = th.zeros((), device=self.device)
-            for _ in range(n_batches):
+            for _ in range(round_steps):
                 epoch_loss += predictor.gradient_step(
                     predictor.sample_batch(buffer, self.batch_size, self._rng), policy.optimizer
                 )
-            losses.append(epoch_loss.item() / n_batches)
+            n_steps += round_steps
+            losses.append(epoch_loss.item() / round_steps)
             if not np.isfinite(losses[-1]):
                 predictor.load_state_dict(last_good[0])
                 policy.optimizer.load_state_dict(last_good[1])
@@ -318,9 +354,23 @@ class MPCAlgorithm(BaseAlgorithm):
             if stopper.should_stop():
                 break
         stopper.restore_best()
-        self._n_updates += len(losses) * n_batches
+        self._n_updates += n_steps
         policy.set_training_mode(False)
         return losses
+
+    def _fit_rounds(self, n_samples: int) -> list[int]:
+        """
+        Gradient steps of each round of this fit (a round: one pass over D's ``n_samples`` training samples at most;
+        the loss is reported and early stopping checked after each): ``n_epochs`` passes, or with
+        ``fit_schedule="per_step"`` ceil(``fit_updates_per_step`` x transitions added since the last fit) steps.
+        """
+        steps_per_pass = max(1, -(-n_samples // self.batch_size))
+        added = self.replay_buffer.n_transitions_added
+        new_transitions, self._transitions_at_last_fit = added - self._transitions_at_last_fit, added
+        if self.fit_schedule == "epochs":
+            return [steps_per_pass] * self.n_epochs
+        total = max(1, math.ceil(self.fit_updates_per_step * max(new_transitions, 0)))
+        return [steps_per_pass] * (total // steps_per_pass) + ([total % steps_per_pass] if total % steps_per_pass else [])
 
     def _no_training_data_message(self) -> str:
         buffer = self.replay_buffer
@@ -376,6 +426,8 @@ class MPCAlgorithm(BaseAlgorithm):
                 return False
         if n_planned:
             self.logger.record("rollout/planning_ms_per_step", 1000.0 * planning_seconds / n_planned)
+            if self.compile_planning:
+                self.logger.record("rollout/planning_compile_s", self.policy.predictor.planning_compile_seconds)
         callback.on_rollout_end()
         return True
 

@@ -14,6 +14,7 @@ from sb3_mbrl.common.checks import lookup_class
 from sb3_mbrl.common.ensemble import ProbabilisticEnsemblePCP
 from sb3_mbrl.common.objectives import OBJECTIVES, Objective
 from sb3_mbrl.common.planners import Planner, resolve_planner
+from sb3_mbrl.common.planning import PLANNING_DTYPES
 from sb3_mbrl.common.predictors import PlanConditionalPredictor, Predictor, scale_action
 from sb3_mbrl.common.recurrent import RecurrentPredictor
 from sb3_mbrl.common.simulator import MujocoPredictor
@@ -66,6 +67,9 @@ class MPCPolicy(BasePolicy):
     :param optimizer_class: optimizer of a learned predictor (default Adam, with ``amsgrad=True`` unless
         ``optimizer_kwargs`` are given: the paper's AMSGrad)
     :param optimizer_kwargs: its keyword arguments (besides the learning rate); a class other than Adam gets only these
+    :param planning_dtype: ``"float32"`` or ``"bfloat16"``: the dtype of the learned network's planning copy (its
+        matrix products and activations; normalisation, state updates and returns stay float32)
+    :param compile_planning: run the planning copy through ``torch.compile``
     """
 
     def __init__(
@@ -85,7 +89,13 @@ class MPCPolicy(BasePolicy):
         activation_fn: type[nn.Module] = nn.SELU,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
+        planning_dtype: str = "float32",
+        compile_planning: bool = False,
     ):
+        if planning_dtype not in PLANNING_DTYPES:
+            raise ValueError(f"planning_dtype must be one of {list(PLANNING_DTYPES)}, got {planning_dtype!r}")
+        if not isinstance(compile_planning, bool):
+            raise ValueError(f"compile_planning must be True or False, got {compile_planning!r}")
         if optimizer_kwargs is None:
             # the paper's AMSGrad when Adam is the choice; any other optimizer gets only what the user gives it
             optimizer_kwargs = {"amsgrad": True} if optimizer_class is th.optim.Adam else {}
@@ -124,6 +134,8 @@ class MPCPolicy(BasePolicy):
                 self.predictor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
             )
         self.observation_dtype = self.predictor.observation_dtype
+        self.planning_dtype, self.compile_planning = planning_dtype, compile_planning
+        self.predictor.configure_planning(PLANNING_DTYPES[planning_dtype], compile_planning)
         # copies: loading parameters into these buffers must never write into the env's action space
         self.register_buffer("action_low", th.tensor(action_space.low, dtype=th.float32).reshape(-1))
         self.register_buffer("action_high", th.tensor(action_space.high, dtype=th.float32).reshape(-1))
@@ -137,6 +149,8 @@ class MPCPolicy(BasePolicy):
             lr_schedule=self._dummy_schedule,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
+            planning_dtype=self.planning_dtype,
+            compile_planning=self.compile_planning,
             predictor_class=self.predictor_class,
             predictor_kwargs=self.predictor_kwargs,
             planner_class=self.planner_class,
@@ -169,7 +183,7 @@ class MPCPolicy(BasePolicy):
             plans = (plans + self.planning_action_noise * noise).clamp_(-1.0, 1.0)
         states = self.predictor.planning_states(observations)
         states = states[:, None].expand(n_envs, n_plans, states.shape[-1]).reshape(n_envs * n_plans, -1)
-        rollout = self.predictor.rollout(states, plans.reshape(n_envs * n_plans, *plans.shape[2:]), generator)
+        rollout = self.predictor.planning_rollout(states, plans.reshape(n_envs * n_plans, *plans.shape[2:]), generator)
         return self.objective(states, rollout).reshape(n_envs, n_plans)
 
     @th.no_grad()

@@ -17,6 +17,7 @@ from torch import nn
 
 from sb3_mbrl.common.buffers import TrajectoryBuffer
 from sb3_mbrl.common.checks import check_int
+from sb3_mbrl.common.planning import PlanningNetwork
 
 # a batch of training data as the predictor's sample_batch returns it, the input of its loss
 Batch = tuple[th.Tensor, ...]
@@ -76,6 +77,21 @@ class Predictor(nn.Module, ABC):
         :param plans: actions in [-1, 1], ``(batch, horizon, act_dim)``
         :param generator: the draws of a stochastic model (its particles) come from it (None: torch's global one)
         """
+
+    def planning_rollout(self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> Rollout:
+        """``rollout`` as the planner calls it: with the planning copy of a learned model's network, if it has one."""
+        return self.rollout(states, plans, generator)
+
+    def configure_planning(self, dtype: th.dtype = th.float32, compile: bool = False) -> None:
+        """
+        How ``planning_rollout`` runs the network: in ``dtype`` (a copy of the weights, remade when they change)
+        and/or compiled. Models without a network (the simulator) plan as they always do.
+        """
+
+    @property
+    def planning_compile_seconds(self) -> float:
+        """Seconds this process spent compiling the planning network (0 when it is not compiled)."""
+        return 0.0
 
     # the fit of a learned model (the algorithm calls these in this order)
     def n_training_samples(self, buffer: TrajectoryBuffer) -> int:
@@ -191,7 +207,11 @@ class PlanConditionalPredictor(Predictor):
         self.predict_delta = predict_delta
         self.predict_reward = predict_reward
         self.output_dim = obs_dim + int(predict_reward)
+        self.activation_fn = activation_fn
         self._build_networks(obs_dim + plan_range * act_dim + 1, activation_fn)
+        self.planning_dtype, self.compile_planning = th.float32, False
+        self._planning_network: PlanningNetwork | None = None
+        self._planning_key: tuple | None = None
         # whether D held a terminated episode at the last fit: a Python bool, so that planning never waits on the
         # device to read it, saved with the state dict as the module's extra state
         self.learns_termination = False
@@ -228,21 +248,63 @@ class PlanConditionalPredictor(Predictor):
     def get_extra_state(self) -> th.Tensor:
         return th.tensor(self.learns_termination)
 
+    # ------------------------------------------------------------------ the planning copy
+    def configure_planning(self, dtype: th.dtype = th.float32, compile: bool = False) -> None:
+        self.planning_dtype, self.compile_planning = dtype, bool(compile)
+
+    def planning_layers(self) -> tuple[list[nn.Module], list[nn.Module | None]]:
+        """The network as ``PlanningNetwork`` takes it: hidden layers, and the heads (prediction, termination)."""
+        linears = [layer for layer in self.net if isinstance(layer, nn.Linear)]
+        return linears[:-1], [linears[-1], self.termination_head]
+
+    def planning_network(self) -> PlanningNetwork | None:
+        """
+        The planning copy of the network, made anew only when a weight has changed (a fit, a load) or moved; None on
+        the float32 eager path, where the modules themselves plan.
+        """
+        if self.planning_dtype == th.float32 and not self.compile_planning:
+            return None
+        # a tensor's _version counts its in-place changes: optimizer steps and load_state_dict's copies move it
+        key = (self.planning_dtype, self.compile_planning, *((p.data_ptr(), p._version) for p in self.parameters()))
+        if key != self._planning_key:
+            hidden, heads = self.planning_layers()
+            self._planning_network = PlanningNetwork(
+                hidden, heads, self.activation_fn, self.planning_dtype, self.compile_planning
+            )
+            self._planning_key = key
+        return self._planning_network
+
+    def planning_rollout(self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> Rollout:
+        return self.rollout(states, plans, generator, network=self.planning_network())
+
+    @property
+    def planning_compile_seconds(self) -> float:
+        network = self._planning_network
+        return 0.0 if network is None else network.compile_seconds
+
     def set_extra_state(self, state: th.Tensor) -> None:
         self.learns_termination = bool(state)
 
     # ------------------------------------------------------------------ the model
     def forward_normalized(
-        self, states: th.Tensor, actions: th.Tensor, n_steps: th.Tensor | int | None = None
+        self,
+        states: th.Tensor,
+        actions: th.Tensor,
+        n_steps: th.Tensor | int | None = None,
+        network: PlanningNetwork | None = None,
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """
         :param states: s_t, ``(batch, obs_dim)``
         :param actions: a_t..a_{t+R'-1}, ``(batch, R', act_dim)`` with R' <= plan_range (zero-padded if shorter)
         :param n_steps: R' per row ``(batch,)`` or for all rows; default: ``actions.shape[1]``
+        :param network: the planning copy to run instead of the modules (``planning_network``)
         :return: normalised prediction ``(batch, output_dim)`` and the termination logit ``(batch,)`` (None while
-            no termination has been seen)
+            no termination has been seen), float32
         """
         features = self._features(states, actions, n_steps)
+        if network is not None:
+            outputs = network(features, heads=(0, 1) if self.learns_termination else (0,))
+            return outputs[0], outputs[1][:, 0] if self.learns_termination else None
         if not self.learns_termination:
             return self.net(features), None
         hidden = self.net[:-1](features)
@@ -272,15 +334,20 @@ class PlanConditionalPredictor(Predictor):
         return th.cat([self.obs_normalizer.normalize(states), actions.reshape(*batch, -1), fraction], dim=-1)
 
     def forward(
-        self, states: th.Tensor, actions: th.Tensor, n_steps: th.Tensor | int | None = None
+        self,
+        states: th.Tensor,
+        actions: th.Tensor,
+        n_steps: th.Tensor | int | None = None,
+        network: PlanningNetwork | None = None,
     ) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None]:
         """
         # f_R(s_t, a_t..a_{t+R'-1}) = s~_{t+R'}
 
+        :param network: the planning copy to run instead of the modules (the state update stays float32)
         :return: predicted s_{t+R'} ``(batch, obs_dim)``, summed reward ``(batch,)`` (None without reward head) and
             probability that the episode terminates within these R' steps ``(batch,)`` (None while none was seen)
         """
-        output, termination_logit = self.forward_normalized(states, actions, n_steps)
+        output, termination_logit = self.forward_normalized(states, actions, n_steps, network)
         output = self.target_normalizer.denormalize(output)
         next_states = output[:, : self.obs_dim]
         if self.predict_delta:
@@ -289,18 +356,25 @@ class PlanConditionalPredictor(Predictor):
         termination = None if termination_logit is None else th.sigmoid(termination_logit)
         return next_states, reward_sums, termination
 
-    def rollout(self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> Rollout:
+    def rollout(
+        self,
+        states: th.Tensor,
+        plans: th.Tensor,
+        generator: th.Generator | None = None,
+        network: PlanningNetwork | None = None,
+    ) -> Rollout:
         """
         # F_H(s_t, a_t..a_{t+H-1}): f_R applied ceil(H / R) times, the last chunk with R' = H mod R actions;
         # the return sums each chunk's reward times the predicted probability of being alive at its start.
 
         :param states: ``(batch, obs_dim)``
         :param plans: ``(batch, horizon, act_dim)``
+        :param network: the planning copy to run instead of the modules
         :return: s~_{t+H} ``(batch, 1, obs_dim)`` and the predicted return ``(batch, 1)`` (or None)
         """
         total_reward = alive = None
         for start in range(0, plans.shape[1], self.plan_range):
-            states, reward_sums, termination = self(states, plans[:, start : start + self.plan_range])
+            states, reward_sums, termination = self(states, plans[:, start : start + self.plan_range], network=network)
             if reward_sums is not None:
                 if alive is not None:
                     reward_sums = alive * reward_sums

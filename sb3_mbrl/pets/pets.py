@@ -49,6 +49,13 @@ class PETS(MPCAlgorithm):
     :param buffer_size: transitions kept in D
     :param validation_fraction: fraction of episodes held out for the validation errors
     :param early_stopping_patience: end a fit after this many epochs without held-out improvement (None: never)
+    :param fit_schedule: ``"epochs"``: each fit is ``n_epochs`` passes over D (the paper's); ``"per_step"``:
+        ``fit_updates_per_step`` gradient steps per transition added since the last fit, whatever the size of D
+    :param fit_updates_per_step: gradient steps per new transition with ``fit_schedule="per_step"``
+    :param planning_dtype: ``"auto"`` (bfloat16 where the device multiplies it fast: AMX / AVX-512 BF16 CPUs,
+        CUDA; else float32), ``"float32"`` or ``"bfloat16"``: the dtype of the network's planning copy, made once per
+        fit (training, normalisation, state updates and returns stay float32)
+    :param compile_planning: compile the planning network (``torch.compile``, about 20 s once per process)
     :param predict_delta: predict s_{t+1} - s_t (as Chua et al.)
     :param policy_kwargs: ``net_arch`` (default ``[200] * 4``), ``activation_fn`` (default SiLU, "swish"),
         ``optimizer_class``, ``optimizer_kwargs``, ``pessimism``; ``predictor_kwargs`` (``probabilistic``,
@@ -86,6 +93,10 @@ class PETS(MPCAlgorithm):
         buffer_size: int = 1_000_000,
         validation_fraction: float = 0.1,
         early_stopping_patience: int | None = None,
+        fit_schedule: str = "epochs",
+        fit_updates_per_step: float = 0.5,
+        planning_dtype: str = "auto",
+        compile_planning: bool = False,
         predict_delta: bool = True,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -121,6 +132,10 @@ class PETS(MPCAlgorithm):
             buffer_size=buffer_size,
             validation_fraction=validation_fraction,
             early_stopping_patience=early_stopping_patience,
+            fit_schedule=fit_schedule,
+            fit_updates_per_step=fit_updates_per_step,
+            planning_dtype=planning_dtype,
+            compile_planning=compile_planning,
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
