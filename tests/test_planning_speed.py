@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
+from torch._dynamo.utils import counters
 
 from sb3_mbrl import PCPMPC, PETS
 from sb3_mbrl.common.planning import resolve_planning_dtype
@@ -84,7 +85,8 @@ def test_saved_bfloat16_model_plans_the_same_after_load(tmp_path):
 
 
 def test_compiled_planning_matches_eager_planning():
-    model = trained("bfloat16", compile_planning=True)
+    model = trained("bfloat16", compile_planning=True, planner="icem")
+    assert len({model.planner.population(i) for i in range(model.planner.n_iterations)}) > 1
     states, plans = plans_and_states(model)
     compiled = score(model, states, plans)
     assert model.policy.predictor.planning_compile_seconds > 0
@@ -92,9 +94,13 @@ def test_compiled_planning_matches_eager_planning():
     eager = score(model, states, plans)
     # the same bfloat16 products; the fused kernel rounds its activations differently
     th.testing.assert_close(compiled, eager, rtol=0.02, atol=0.02 * float(eager.abs().max()))
-    # iCEM's populations change size from one iteration to the next: each size plans without error
-    other = plans[:, :17]
-    assert score(model, states, other).shape == (4, 17)
+    # populations that change size (iCEM's iterations), other n_envs and new weights after a fit reuse the graph
+    graphs = counters["stats"]["unique_graphs"]
+    assert score(model, states, plans[:, :17]).shape == (4, 17)
+    model.policy.predictor.configure_planning(th.bfloat16, compile=True)
+    model.learn(300, reset_num_timesteps=False)
+    model.predict(np.zeros((3, 8), np.float32))
+    assert counters["stats"]["unique_graphs"] == graphs
 
 
 def test_auto_is_bfloat16_only_where_the_device_multiplies_it_fast(monkeypatch):
