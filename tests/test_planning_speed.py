@@ -184,18 +184,3 @@ def test_per_step_schedule_early_stops_and_pets_takes_it():
     with pytest.raises(ValueError, match="fit_updates_per_step"):
         PCPMPC(short_swimmer(), fit_updates_per_step=-1.0)
 
-
-def test_folded_selu_network_computes_the_modules_function():
-    from sb3_mbrl.common.ensemble import ProbabilisticEnsemblePCP
-    from sb3_mbrl.common.planning import FoldedSELU, PlanningNetwork
-
-    th.manual_seed(0)
-    ensemble = ProbabilisticEnsemblePCP(6, 2, plan_range=3, net_arch=[32, 32], ensemble_size=3, n_particles=3)
-    hidden, heads = ensemble.planning_layers()
-    network = PlanningNetwork(hidden, heads, th.nn.SELU, th.float32)
-    assert isinstance(network.activation, FoldedSELU)  # SELU's scale and offset moved into the next layers
-    features = th.randn(3, 40, hidden[0].weight.shape[1]) * 2
-    folded_mean, folded_log_var = network(features, heads=(0, 1))
-    trunk = ensemble.trunk(features)
-    th.testing.assert_close(folded_mean, ensemble.mean_head(trunk), rtol=1e-5, atol=1e-5)
-    th.testing.assert_close(folded_log_var, ensemble.log_var_head(trunk), rtol=1e-5, atol=1e-5)

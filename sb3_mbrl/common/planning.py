@@ -56,22 +56,6 @@ def _activation(activation_fn: type[nn.Module]) -> nn.Module:
         return activation_fn()
 
 
-# SELU(x) = lambda (relu(x) + alpha (exp(min(x, 0)) - 1)) (Klambauer et al. 2017)
-SELU_ALPHA, SELU_SCALE = 1.6732632423543772848170429916717, 1.0507009873554804934193349852946
-
-
-class FoldedSELU(nn.Module):
-    """
-    SELU(x) / lambda + alpha = relu(x) + alpha exp(min(x, 0)), in place: the planning copy moves SELU's scale
-    lambda and its offset -lambda alpha into the next layer's weights and bias. Four fast elementwise ops instead of
-    torch's SELU kernel, which is slow in either dtype (about 1.5 ns per element, its exp 0.2 ns).
-    """
-
-    def forward(self, x: th.Tensor) -> th.Tensor:
-        negative = x.clamp_max(0.0).exp_()
-        return x.relu_().add_(negative, alpha=SELU_ALPHA)
-
-
 def _mlp(
     features: th.Tensor,
     hidden: Sequence[tuple[th.Tensor, th.Tensor]],
@@ -124,27 +108,17 @@ class PlanningNetwork:
         compile: bool = False,
     ):
         self.dtype, self.compile = dtype, compile
-        # an ensemble's SELU network plans with FoldedSELU (HalfCheetah's ensemble means, bfloat16 eager: 39.4 against
-        # 47.6 ms per step, measured side by side); a single network's 200-row batches pay more for four small ops
-        # than they save (Swimmer's PCP: 9.6 against 7.5 ms)
-        fold = activation_fn is nn.SELU and any(layer.weight.dim() == 3 for layer in hidden)
-        self.hidden = [self._copy(layer, fold=fold and index > 0) for index, layer in enumerate(hidden)]
-        self.heads = [None if head is None else self._copy(head, fold=fold and bool(hidden)) for head in heads]
-        self.activation = _activation(FoldedSELU if fold else activation_fn)
+        self.hidden = [self._copy(layer) for layer in hidden]
+        self.heads = [None if head is None else self._copy(head) for head in heads]
+        self.activation = _activation(activation_fn)
         self._signatures: set[tuple] = set()
 
-    def _copy(self, layer: nn.Module, fold: bool) -> tuple[th.Tensor, th.Tensor]:
-        """
-        (weight as the right operand of the product, bias) in ``dtype``; with ``fold``, the layer after a
-        ``FoldedSELU``: x W + b with x = SELU(h) = lambda (g(h) - alpha) is g(h) (lambda W) + (b - lambda alpha 1'W).
-        """
-        weight, bias = layer.weight.detach().float(), layer.bias.detach().float()
+    def _copy(self, layer: nn.Module) -> tuple[th.Tensor, th.Tensor]:
+        """(weight as the right operand of the product, bias), detached copies in ``dtype``."""
+        weight = layer.weight.detach()
         if isinstance(layer, nn.Linear):
             weight = weight.T
-        if fold:
-            bias = bias - SELU_SCALE * SELU_ALPHA * weight.sum(dim=-2).reshape(bias.shape)
-            weight = SELU_SCALE * weight
-        return weight.to(self.dtype).contiguous(), bias.to(self.dtype)
+        return weight.to(self.dtype, copy=True).contiguous(), layer.bias.detach().to(self.dtype, copy=True)
 
     def __call__(self, features: th.Tensor, heads: Sequence[int]) -> tuple[th.Tensor, ...]:
         """
