@@ -79,11 +79,11 @@ class MPCAlgorithm(BaseAlgorithm):
         added to D since the last fit (the cost per env step does not grow with D), in rounds of one pass over D
         (at most) for the loss and early stopping; every fit continues from the last one's weights
     :param fit_updates_per_step: gradient steps per new transition with ``fit_schedule="per_step"``
-    :param planning_dtype: the dtype the learned network plans in: ``"float32"``, ``"bfloat16"`` (a copy of the
-        weights made once per fit; normalisation, the state update and the returns stay float32), or ``"auto"``:
-        bfloat16 where the device multiplies it fast (a CPU with AMX or AVX-512 BF16, a CUDA device that supports
-        it), float32 elsewhere
-    :param compile_planning: compile the planning network with ``torch.compile`` (about 20 s once per process;
+    :param planning_dtype: the dtype the learned network plans in: ``"float32"`` (the default), ``"bfloat16"`` (a
+        copy of the weights made once per fit; normalisation, the state update and the returns stay float32), or
+        ``"auto"``: bfloat16 where the device multiplies it fast (a CPU with AMX or AVX-512 BF16, a CUDA device that
+        supports it), float32 elsewhere
+    :param compile_planning: compile the planning network with ``torch.compile`` (2-35 s once per process;
         logged as ``rollout/planning_compile_s``); the batch dimension is dynamic, so changing populations do not
         recompile
     """
@@ -114,7 +114,7 @@ class MPCAlgorithm(BaseAlgorithm):
         early_stopping_patience: int | None = None,
         fit_schedule: str = "epochs",
         fit_updates_per_step: float = 0.5,
-        planning_dtype: str = "auto",
+        planning_dtype: str = "float32",
         compile_planning: bool = False,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,

@@ -52,10 +52,10 @@ class PETS(MPCAlgorithm):
     :param fit_schedule: ``"epochs"``: each fit is ``n_epochs`` passes over D (the paper's); ``"per_step"``:
         ``fit_updates_per_step`` gradient steps per transition added since the last fit, whatever the size of D
     :param fit_updates_per_step: gradient steps per new transition with ``fit_schedule="per_step"``
-    :param planning_dtype: ``"auto"`` (bfloat16 where the device multiplies it fast: AMX / AVX-512 BF16 CPUs,
-        CUDA; else float32), ``"float32"`` or ``"bfloat16"``: the dtype of the network's planning copy, made once per
-        fit (training, normalisation, state updates and returns stay float32)
-    :param compile_planning: compile the planning network (``torch.compile``, about 20 s once per process)
+    :param planning_dtype: ``"float32"`` (the default), ``"bfloat16"`` or ``"auto"`` (bfloat16 where the device
+        multiplies it fast: AMX / AVX-512 BF16 CPUs, CUDA; else float32): the dtype of the network's planning copy,
+        made once per fit (training, normalisation, state updates and returns stay float32)
+    :param compile_planning: compile the planning network (``torch.compile``, 2-35 s once per process)
     :param predict_delta: predict s_{t+1} - s_t (as Chua et al.)
     :param policy_kwargs: ``net_arch`` (default ``[200] * 4``), ``activation_fn`` (default SiLU, "swish"),
         ``optimizer_class``, ``optimizer_kwargs``, ``pessimism``; ``predictor_kwargs`` (``probabilistic``,
@@ -95,7 +95,7 @@ class PETS(MPCAlgorithm):
         early_stopping_patience: int | None = None,
         fit_schedule: str = "epochs",
         fit_updates_per_step: float = 0.5,
-        planning_dtype: str = "auto",
+        planning_dtype: str = "float32",
         compile_planning: bool = False,
         predict_delta: bool = True,
         policy_kwargs: dict[str, Any] | None = None,

@@ -3,8 +3,8 @@
 # noise_beta 0.25) with predictor 'pe_pcp': 5 Gaussian members on bootstrap resamples of D, 5 particles per plan
 # (one per member, TS-inf), each particle following its member's mean (sample=False: no draws from the Gaussians).
 # The best ensemble configuration of issue 11 (README, "The ensemble PCP, PETS and PPO on HalfCheetah-v5").
-# Its planning network is compiled: bfloat16 compiled planned 2.34x faster than float32 eager, bfloat16 eager 1.82x
-# (README, "Planning speed").
+# It plans in bfloat16 with a compiled network: 2.34x faster than float32 eager, bfloat16 eager 1.82x (README,
+# "Planning speed").
 HalfCheetah-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 1e5
@@ -14,6 +14,7 @@ HalfCheetah-v5:
   planner: 'icem'
   n_candidates: 59
   predictor: 'pe_pcp'
+  planning_dtype: 'bfloat16'
   compile_planning: True
   policy_kwargs: "dict(planner_kwargs=dict(noise_beta=0.25), predictor_kwargs=dict(ensemble_size=5, n_particles=5, propagation='ts_inf', sample=False))"
 
