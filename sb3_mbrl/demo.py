@@ -8,6 +8,7 @@ with the package defaults.
 """
 
 import argparse
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -37,9 +38,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--save-path", default="runs/pcpmpc_{env}.zip", help="where the trained model goes")
     parser.add_argument("--tensorboard-log", default="runs/tb")
-    parser.add_argument("--torch-threads", type=int, default=1, help="small networks gain nothing from more")
+    parser.add_argument(
+        "--torch-threads",
+        type=int,
+        default=0,
+        help="torch threads; 0: every core this process may use (a run alone: 2.1 min with 2 threads, 2.4 with 1)",
+    )
     args = parser.parse_args(argv)
-    th.set_num_threads(args.torch_threads)
+    th.set_num_threads(args.torch_threads or len(os.sched_getaffinity(0)))
 
     env = make_vec_env(args.env, n_envs=args.n_envs, seed=args.seed)
     settings = zoo_settings(args.env)
