@@ -35,28 +35,10 @@ from sb3_mbrl.zoo import MPC_ALGOS
 EPISODE_STEPS = 20
 
 # small settings of each algorithm, for a learn() of a few hundred steps
+SHARED = dict(horizon=4, n_candidates=8, n_elites=2, n_random_episodes=2, n_epochs=2, policy_kwargs=dict(net_arch=[16]))
 SMALL = {
-    PCPMPC: dict(
-        plan_range=2,
-        horizon=4,
-        n_candidates=8,
-        n_elites=2,
-        episodes_per_iteration=1,
-        n_random_episodes=2,
-        n_epochs=2,
-        batch_size=32,
-        policy_kwargs=dict(net_arch=[16]),
-    ),
-    PETS: dict(
-        horizon=4,
-        ensemble_size=2,
-        n_particles=2,
-        n_candidates=8,
-        n_elites=2,
-        n_random_episodes=2,
-        n_epochs=2,
-        policy_kwargs=dict(net_arch=[16]),
-    ),
+    PCPMPC: dict(SHARED, plan_range=2, episodes_per_iteration=1, batch_size=32),
+    PETS: dict(SHARED, ensemble_size=2, n_particles=2),
 }
 ALGORITHMS = list(MPC_ALGOS.values())
 

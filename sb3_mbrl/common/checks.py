@@ -25,6 +25,13 @@ def check_float(name: str, value: Any, minimum: float = 0.0, below: float | None
     return float(value)
 
 
+def check_bool(name: str, value: Any) -> bool:
+    """``value`` as a bool; 0, 1, "yes" and other truthy stand-ins are refused."""
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return value
+
+
 def lookup_class(parameter: str, name: Any, registry: dict[str, type], base: type) -> type:
     """The class a setting names: a key of ``registry``, or a subclass of ``base`` given directly."""
     if isinstance(name, type) and issubclass(name, base):

@@ -29,7 +29,7 @@ from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
 from sb3_mbrl.common.buffers import TrajectoryBuffer
-from sb3_mbrl.common.checks import check_float, check_int
+from sb3_mbrl.common.checks import check_bool, check_float, check_int
 from sb3_mbrl.common.planners import Planner, resolve_planner
 from sb3_mbrl.common.planning import resolve_planning_dtype
 from sb3_mbrl.common.policies import MPCPolicy, resolve_objective, resolve_predictor
@@ -148,8 +148,7 @@ class MPCAlgorithm(BaseAlgorithm):
             raise ValueError(f"fit_schedule must be one of {FIT_SCHEDULES}, got {fit_schedule!r}")
         check_float("fit_updates_per_step", fit_updates_per_step)
         resolve_planning_dtype(planning_dtype, "cpu")
-        if not isinstance(compile_planning, bool):
-            raise ValueError(f"compile_planning must be True or False, got {compile_planning!r}")
+        check_bool("compile_planning", compile_planning)
         if env is not None:
             env = self.predictor_class.prepare_env(_make_env(env))
             _check_env(env, buffer_size)
@@ -335,8 +334,11 @@ class MPCAlgorithm(BaseAlgorithm):
         last_good = copy.deepcopy((predictor.state_dict(), policy.optimizer.state_dict()))
         predictor.fit_normalizers(buffer, self._rng)
         stopper = _EarlyStopping(self, self.early_stopping_patience)
+        added = buffer.n_transitions_added
+        rounds = self._fit_rounds(n_samples, new_transitions=added - self._transitions_at_last_fit)
+        self._transitions_at_last_fit = added
         losses, n_steps = [], 0
-        for round_steps in self._fit_rounds(n_samples):
+        for round_steps in rounds:
             epoch_loss = th.zeros((), device=self.device)
             for _ in range(round_steps):
                 epoch_loss += predictor.gradient_step(
@@ -358,15 +360,13 @@ class MPCAlgorithm(BaseAlgorithm):
         policy.set_training_mode(False)
         return losses
 
-    def _fit_rounds(self, n_samples: int) -> list[int]:
+    def _fit_rounds(self, n_samples: int, new_transitions: int) -> list[int]:
         """
-        Gradient steps of each round of this fit (a round: one pass over D's ``n_samples`` training samples at most;
+        Gradient steps of each round of a fit (a round: one pass over D's ``n_samples`` training samples at most;
         the loss is reported and early stopping checked after each): ``n_epochs`` passes, or with
-        ``fit_schedule="per_step"`` ceil(``fit_updates_per_step`` x transitions added since the last fit) steps.
+        ``fit_schedule="per_step"`` ceil(``fit_updates_per_step`` x ``new_transitions``) steps.
         """
         steps_per_pass = max(1, -(-n_samples // self.batch_size))
-        added = self.replay_buffer.n_transitions_added
-        new_transitions, self._transitions_at_last_fit = added - self._transitions_at_last_fit, added
         if self.fit_schedule == "epochs":
             return [steps_per_pass] * self.n_epochs
         total = max(1, math.ceil(self.fit_updates_per_step * max(new_transitions, 0)))
@@ -530,8 +530,8 @@ class MPCAlgorithm(BaseAlgorithm):
     def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         """
         Load a trajectory dataset saved by ``save_replay_buffer``, from a path or an open binary file.
-        ``truncate_last_traj`` is accepted for SB3's and
-        the zoo's signature and has nothing to do: the dataset only ever holds whole (ended or truncated) episodes.
+        ``truncate_last_traj`` is accepted for SB3's and the zoo's signature and has nothing to do: the dataset only
+        ever holds whole (ended or truncated) episodes.
         """
         buffer = load_from_pkl(path, self.verbose)
         if not isinstance(buffer, TrajectoryBuffer):

@@ -10,7 +10,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_mbrl.common.checks import lookup_class
+from sb3_mbrl.common.checks import check_bool, lookup_class
 from sb3_mbrl.common.ensemble import ProbabilisticEnsemblePCP
 from sb3_mbrl.common.objectives import OBJECTIVES, Objective
 from sb3_mbrl.common.planners import Planner, resolve_planner
@@ -94,8 +94,7 @@ class MPCPolicy(BasePolicy):
     ):
         if planning_dtype not in PLANNING_DTYPES:
             raise ValueError(f"planning_dtype must be one of {list(PLANNING_DTYPES)}, got {planning_dtype!r}")
-        if not isinstance(compile_planning, bool):
-            raise ValueError(f"compile_planning must be True or False, got {compile_planning!r}")
+        check_bool("compile_planning", compile_planning)
         if optimizer_kwargs is None:
             # the paper's AMSGrad when Adam is the choice; any other optimizer gets only what the user gives it
             optimizer_kwargs = {"amsgrad": True} if optimizer_class is th.optim.Adam else {}
