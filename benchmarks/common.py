@@ -16,14 +16,10 @@ def parse_hyperparams(items: list[str]) -> dict:
     return {key: ast.literal_eval(value) for key, _, value in (item.partition("=") for item in items)}
 
 
-def model_from_config(config: str | Path, env_id: str, algorithm=None, env=None, **overrides):
-    """
-    An MPC algorithm (default PCPMPC) built from the ``env_id`` entry of a zoo hyperparameter file, on ``env``
-    (default: ``env_id``), with ``overrides`` on top (``policy_kwargs`` merged).
-    """
+def config_entry(config: str | Path, env_id: str) -> dict:
+    """The model's keyword arguments in the ``env_id`` entry of a zoo hyperparameter file."""
     import yaml
 
-    from sb3_mbrl import PCPMPC
     from sb3_mbrl.zoo import model_kwargs
 
     with open(config) as file:
@@ -32,6 +28,17 @@ def model_from_config(config: str | Path, env_id: str, algorithm=None, env=None,
         raise ValueError(f"{config} has no {env_id} entry (it has {sorted(entries)})")
     kwargs = model_kwargs(entries[env_id])
     kwargs.pop("n_timesteps", None)
+    return kwargs
+
+
+def model_from_config(config: str | Path, env_id: str, algorithm=None, env=None, **overrides):
+    """
+    An MPC algorithm (default PCPMPC) built from the ``env_id`` entry of a zoo hyperparameter file, on ``env``
+    (default: ``env_id``), with ``overrides`` on top (``policy_kwargs`` merged).
+    """
+    from sb3_mbrl import PCPMPC
+
+    kwargs = config_entry(config, env_id)
     policy_kwargs = {**kwargs.pop("policy_kwargs", {}), **overrides.pop("policy_kwargs", {})}
     algorithm = algorithm or PCPMPC
     return algorithm(env=env or env_id, **{**kwargs, **overrides}, policy_kwargs=policy_kwargs)

@@ -4,6 +4,7 @@ Learning curve of PCPMPC: train on an env for a budget of env steps, evaluate pe
 
     python benchmarks/learning_curve.py --env Swimmer-v5 --total-timesteps 200000 --seeds 0 1
     python benchmarks/learning_curve.py --env HalfCheetah-v5 --total-timesteps 100000 -p plan_range=5 horizon=20
+    python benchmarks/learning_curve.py --env HalfCheetah-v5 --conf hyperparams/pcpmpc_value.yml -p horizon=5
 
 Resumable: every evaluation also checkpoints the model and its dataset under ``--work-dir``; a rerun skips
 finished seeds and continues an interrupted one from its last checkpoint.
@@ -25,7 +26,7 @@ import torch as th  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
 
-from common import add_hyperparams_argument, parse_hyperparams  # noqa: E402
+from common import add_hyperparams_argument, config_entry, parse_hyperparams  # noqa: E402
 
 from sb3_mbrl import PCPMPC  # noqa: E402
 from sb3_mbrl.common.evaluation import UniformRandomPolicy, evaluate  # noqa: E402
@@ -42,6 +43,12 @@ FIELDS = [
     "val_state_error",
     "val_horizon_state_error",
     "val_horizon_return_error",
+    # with a terminal value: its error against the discounted return earned (held-out episodes of D), and the
+    # return of SAC's / TD3's actor acting alone (the same evaluation episodes)
+    "value_bias",
+    "value_abs_error",
+    "value_relative_error",
+    "actor_eval_mean",
 ]
 
 
@@ -67,6 +74,10 @@ class EvalCheckpointCallback(BaseCallback):
     def evaluate_and_checkpoint(self) -> None:
         mean, std = evaluate(self.model, self.eval_env, self.n_eval_episodes)
         errors = self.model.validation_errors() or {}
+        if self.model.value_learner is not None:
+            errors.update(self.model.value_errors() or {})
+            if self.model.actor_model is not None and self.model.policy.uses_value:
+                errors["actor_eval_mean"] = evaluate(self.model.actor_model, self.eval_env, self.n_eval_episodes)[0]
         row = {
             "seed": self.seed,
             "timesteps": self.num_timesteps,
@@ -165,6 +176,9 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--n-envs", type=int, default=4)
+    parser.add_argument(
+        "--conf", default=None, help="a zoo hyperparameter file: its --env entry are the settings, -p goes on top"
+    )
     add_hyperparams_argument(parser)
     parser.add_argument("--tag", default="default", help="name of this configuration in the outputs")
     parser.add_argument("--work-dir", default="benchmarks/out", help="checkpoints and per-seed CSVs (not in git)")
@@ -183,6 +197,8 @@ def main() -> None:
     if args.threads:
         th.set_num_threads(args.threads)
     hyperparams = parse_hyperparams(args.hyperparams)
+    if args.conf is not None:
+        hyperparams = {**config_entry(args.conf, args.env), **hyperparams}
 
     name = f"learning_curve_{args.env}_{args.tag}"
     rows = []

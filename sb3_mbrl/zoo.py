@@ -10,8 +10,10 @@ from sb3_mbrl.pcpmpc import PCPMPC
 from sb3_mbrl.pets import PETS
 
 ALGO_NAME = "pcpmpc"
+# PCPMPC with a learned terminal value: its own hyperparameter file (hyperparams/pcpmpc_value.yml) and search space
+VALUE_ALGO_NAME = "pcpmpc_value"
 # --algo name -> the package's algorithms, added to the zoo's ALGOS
-MPC_ALGOS: dict[str, type[MPCAlgorithm]] = {ALGO_NAME: PCPMPC, "pets": PETS}
+MPC_ALGOS: dict[str, type[MPCAlgorithm]] = {ALGO_NAME: PCPMPC, "pets": PETS, VALUE_ALGO_NAME: PCPMPC}
 
 
 def hyperparams_dir() -> Path:
@@ -67,7 +69,38 @@ def sample_pets_params(trial, n_actions: int, n_envs: int, additional_args: dict
     }
 
 
-SAMPLERS = {ALGO_NAME: sample_pcpmpc_params, "pets": sample_pets_params}
+def sample_pcpmpc_value_params(trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna search space of PCPMPC with a terminal value (``--algo pcpmpc_value``): the value learner and its
+    discount, short plans (the value sees past them), the actor's guidance, the planner and the model's fit.
+    """
+    horizon = trial.suggest_categorical("horizon", [5, 10, 20, 50])
+    plan_range = min(trial.suggest_categorical("plan_range", [1, 5, 10, 25]), horizon)
+    terminal_value = trial.suggest_categorical("terminal_value", ["sac", "td3", "td"])
+    value_kwargs = {
+        "gamma": trial.suggest_categorical("gamma", [0.95, 0.98, 0.99, 0.995, 0.999]),
+        "learning_rate": trial.suggest_float("value_learning_rate", 1e-4, 1e-3, log=True),
+    }
+    params = {
+        "horizon": horizon,
+        "plan_range": plan_range,
+        "planner": trial.suggest_categorical("planner", ["cem", "icem"]),
+        "n_candidates": trial.suggest_categorical("n_candidates", [25, 50, 100]),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "terminal_value": terminal_value,
+        "value_kwargs": value_kwargs,
+        "value_updates_per_step": trial.suggest_categorical("value_updates_per_step", [0.25, 0.5, 1.0]),
+    }
+    if terminal_value == "td":
+        value_kwargs["n_steps"] = trial.suggest_categorical("n_steps", [1, 5, 10, 20])
+        params["n_actor_plans"] = 0
+    else:
+        params["n_actor_plans"] = trial.suggest_categorical("n_actor_plans", [0, 1, 4])
+        params["actor_regularization"] = trial.suggest_categorical("actor_regularization", [0.0, 0.1, 1.0])
+    return params
+
+
+SAMPLERS = {ALGO_NAME: sample_pcpmpc_params, "pets": sample_pets_params, VALUE_ALGO_NAME: sample_pcpmpc_value_params}
 
 
 def register() -> None:

@@ -29,7 +29,6 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.sb2_compat.rmsprop_tf_like import RMSpropTFLike
 
-from sb3_mbrl import PCPMPC, PETS
 from sb3_mbrl.zoo import MPC_ALGOS
 
 EPISODE_STEPS = 20
@@ -37,10 +36,21 @@ EPISODE_STEPS = 20
 # small settings of each algorithm, for a learn() of a few hundred steps
 SHARED = dict(horizon=4, n_candidates=8, n_elites=2, n_random_episodes=2, n_epochs=2, policy_kwargs=dict(net_arch=[16]))
 SMALL = {
-    PCPMPC: dict(SHARED, plan_range=2, episodes_per_iteration=1, batch_size=32),
-    PETS: dict(SHARED, ensemble_size=2, n_particles=2),
+    "pcpmpc": dict(SHARED, plan_range=2, episodes_per_iteration=1, batch_size=32),
+    "pets": dict(SHARED, ensemble_size=2, n_particles=2),
+    # the terminal value trained (and used) from the 40th transition on
+    "pcpmpc_value": dict(
+        SHARED,
+        plan_range=2,
+        episodes_per_iteration=1,
+        batch_size=32,
+        terminal_value="sac",
+        value_kwargs=dict(batch_size=16, policy_kwargs=dict(net_arch=[16])),
+        value_learning_starts=40,
+    ),
 }
-ALGORITHMS = list(MPC_ALGOS.values())
+# the zoo's --algo names: the same class may be shipped under two names, with different settings
+ALGORITHMS = list(MPC_ALGOS)
 
 
 class PointMass(gym.Env):
@@ -76,11 +86,11 @@ def point_mass(dtype: type = np.float32) -> gym.Env:
     return Monitor(gym.wrappers.TimeLimit(PointMass(dtype), max_episode_steps=EPISODE_STEPS))
 
 
-def make_model(algorithm, env=None, **kwargs):
+def make_model(algorithm: str, env=None, **kwargs):
     settings = {**SMALL[algorithm], **kwargs}
     if "policy_kwargs" in kwargs:
         settings["policy_kwargs"] = {**SMALL[algorithm]["policy_kwargs"], **kwargs["policy_kwargs"]}
-    return algorithm(env if env is not None else point_mass(), seed=0, **settings)
+    return MPC_ALGOS[algorithm](env if env is not None else point_mass(), seed=0, **settings)
 
 
 def observations(n: int = 3, dtype: type = np.float32) -> np.ndarray:
@@ -89,6 +99,7 @@ def observations(n: int = 3, dtype: type = np.float32) -> np.ndarray:
 
 def test_every_shipped_algorithm_is_checked_here():
     assert set(ALGORITHMS) == set(SMALL), "give each algorithm of sb3_mbrl.zoo.MPC_ALGOS small settings in SMALL"
+    assert make_model("pcpmpc_value").learn(100).policy.uses_value  # its checks run with the value in the objective
 
 
 # ---------------------------------------------------------------- save / load
@@ -103,7 +114,7 @@ def test_model_saved_to_a_path_or_a_file_object_reproduces_actions(algorithm, tm
     buffer = io.BytesIO()
     model.save(buffer)
     buffer.seek(0)
-    for loaded in (algorithm.load(tmp_path / "model.zip"), algorithm.load(buffer)):
+    for loaded in (MPC_ALGOS[algorithm].load(tmp_path / "model.zip"), MPC_ALGOS[algorithm].load(buffer)):
         again, again_state = loaded.predict(observations(), deterministic=True)
         np.testing.assert_array_equal(actions, again)
         np.testing.assert_array_equal(state, again_state)
@@ -143,7 +154,10 @@ def test_get_and_set_parameters_round_trip(algorithm, tmp_path):
     actions, _ = model.predict(obs, deterministic=True)
     # get_parameters holds the live tensors (as in SB3): a copy keeps the original values
     original = copy.deepcopy(model.get_parameters())
-    assert set(original) == {"policy", "policy.optimizer"}
+    expected = {"policy", "policy.optimizer"}
+    if SMALL[algorithm].get("terminal_value") == "sac":  # SAC's optimizers beside the policy (its networks are in it)
+        expected |= {f"value_learner.model.{name}" for name in ("actor.optimizer", "critic.optimizer", "ent_coef_optimizer")}
+    assert set(original) == expected
     # non-float entries (the predictor's flags) travel unchanged; the float ones are changed
     assert any(not value.is_floating_point() for value in original["policy"].values())
     changed = {
@@ -289,7 +303,7 @@ def test_checkpoint_callback_saves_model_and_dataset(algorithm, tmp_path):
     checkpoint = CheckpointCallback(save_freq=50, save_path=str(tmp_path), name_prefix="m", save_replay_buffer=True)
     model.learn(100, callback=checkpoint)
     assert (tmp_path / "m_100_steps.zip").exists() and (tmp_path / "m_replay_buffer_100_steps.pkl").exists()
-    loaded = algorithm.load(tmp_path / "m_100_steps.zip", env=point_mass())
+    loaded = MPC_ALGOS[algorithm].load(tmp_path / "m_100_steps.zip", env=point_mass())
     loaded.load_replay_buffer(tmp_path / "m_replay_buffer_100_steps.pkl")
     assert loaded.replay_buffer.n_transitions == 100
     np.testing.assert_array_equal(
@@ -343,7 +357,7 @@ def test_custom_optimizer_gets_only_what_the_user_gave_it(algorithm, optimizer_c
     assert optimizer.defaults == expected
     model.learn(100)
     model.save(tmp_path / "model.zip")
-    loaded = algorithm.load(tmp_path / "model.zip")
+    loaded = MPC_ALGOS[algorithm].load(tmp_path / "model.zip")
     assert type(loaded.policy.optimizer) is optimizer_class
     assert loaded.policy.optimizer_kwargs == (optimizer_kwargs or {})
     assert all(loaded.policy.optimizer.defaults[key] == value for key, value in expected.items())

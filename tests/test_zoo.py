@@ -143,7 +143,10 @@ TINY_PETS = {
 }
 
 
-@pytest.mark.parametrize("algo, entry", [("pcpmpc", TINY_PCPMPC), ("pets", TINY_PETS)])
+TINY_VALUE = {**TINY_PCPMPC, "terminal_value": "sac", "value_learning_starts": 50}
+
+
+@pytest.mark.parametrize("algo, entry", [("pcpmpc", TINY_PCPMPC), ("pets", TINY_PETS), ("pcpmpc_value", TINY_VALUE)])
 def test_optimize_runs_one_tiny_trial(tmp_path, algo, entry):
     conf = write_config(tmp_path, {"Swimmer-v5": entry})
     result = zoo(
@@ -321,3 +324,41 @@ def test_demo_reads_the_swimmer_entry_as_the_zoo_does():
     model = PCPMPC("Swimmer-v5", **settings)
     assert model.plan_range == settings["plan_range"] and model.horizon == settings["horizon"]
     assert zoo_settings("Hopper-v5") == {}  # no entry: the package defaults
+
+
+@pytest.mark.parametrize("algo, gamma", [("sac", 0.999), ("td3", 0.9999)])
+def test_sac_and_td3_train_through_the_same_entry_point_with_the_project_v5_entries(tmp_path, algo, gamma):
+    args = ["--algo", algo, "--env", "Swimmer-v5", "-n", "200", "-f", "logs", "-params", "learning_starts:100"]
+    result = zoo("sb3_mbrl.train", *args, "batch_size:32", *SHORT_EPISODES, cwd=tmp_path)
+    assert str(hyperparams_dir() / f"{algo}.yml") in result.stdout
+    saved_text = (tmp_path / f"logs/{algo}/Swimmer-v5_1/Swimmer-v5/config.yml").read_text()
+    assert dict(yaml.load(saved_text, Loader=yaml.UnsafeLoader))["gamma"] == gamma  # the zoo's tuned v4 entry
+
+
+def test_value_guided_pcpmpc_trains_from_its_own_hyperparameter_file(tmp_path):
+    from sb3_mbrl import PCPMPC
+
+    small = ["n_envs:2", "plan_range:5", "horizon:10", "n_candidates:16", "n_random_episodes:1"]
+    small += ["episodes_per_iteration:2", "n_epochs:1", "value_learning_starts:50", "policy_kwargs:dict(net_arch=[16])"]
+    args = ["--algo", "pcpmpc_value", "--env", "Swimmer-v5", "-n", "600", "-f", "logs", "-params", *small]
+    result = zoo("sb3_mbrl.train", *args, *SHORT_EPISODES, cwd=tmp_path)
+    assert str(hyperparams_dir() / "pcpmpc_value.yml") in result.stdout
+    model = PCPMPC.load(tmp_path / "logs/pcpmpc_value/Swimmer-v5_1/Swimmer-v5.zip", device="cpu")
+    assert model.terminal_value == "td3" and model.value_kwargs["gamma"] == 0.9999 and model.policy.uses_value
+
+
+def test_value_search_space_gives_settings_pcpmpc_accepts():
+    import optuna
+
+    from sb3_mbrl import PCPMPC
+    from sb3_mbrl.zoo import sample_pcpmpc_value_params
+    from tests.test_sb3_contract import point_mass
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    learners = set()
+    for _ in range(12):
+        params = sample_pcpmpc_value_params(study.ask(), n_actions=1, n_envs=1, additional_args={})
+        learners.add(params["terminal_value"])
+        PCPMPC("MlpPolicy", point_mass(), **params)
+    assert learners == {"sac", "td3", "td"}

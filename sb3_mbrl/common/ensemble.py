@@ -13,7 +13,7 @@ from torch import nn
 from sb3_mbrl.common.buffers import TrajectoryBuffer
 from sb3_mbrl.common.checks import check_int
 from sb3_mbrl.common.planning import PlanningNetwork
-from sb3_mbrl.common.predictors import Batch, PlanConditionalPredictor, Rollout
+from sb3_mbrl.common.predictors import Batch, PlanConditionalPredictor, Rollout, chunk_discount
 
 PROPAGATIONS = ("ts_inf", "ts_1")
 
@@ -208,6 +208,7 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
         states: th.Tensor,
         plans: th.Tensor,
         generator: th.Generator | None = None,
+        discount: float = 1.0,
         network: PlanningNetwork | None = None,
     ) -> Rollout:
         """
@@ -215,8 +216,10 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
 
         :param states: ``(batch, obs_dim)``
         :param plans: ``(batch, horizon, act_dim)``
+        :param discount: gamma of the returns (``chunk_discount`` per chunk; 1: the plain sum)
         :param network: the planning copy to run instead of the modules
-        :return: s~_{t+H} ``(batch, n_particles, obs_dim)`` and returns ``(batch, n_particles)`` (or None)
+        :return: s~_{t+H} ``(batch, n_particles, obs_dim)``, returns ``(batch, n_particles)`` (or None) and the
+            probability of being alive at the end ``(batch, n_particles)`` (or None)
         """
         batch, horizon = plans.shape[:2]
         n_rows = batch * self.n_particles
@@ -237,13 +240,15 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
                 reward_sums = _ungroup(reward_sums, order)
                 if alive is not None:
                     reward_sums = alive * reward_sums
+                if discount != 1.0:
+                    reward_sums = reward_sums * chunk_discount(discount, start, min(self.plan_range, horizon - start))
                 total_reward = reward_sums if total_reward is None else total_reward + reward_sums
             if termination is not None:
                 termination = _ungroup(termination, order)
                 alive = 1.0 - termination if alive is None else alive * (1.0 - termination)
         final_states = particles.reshape(batch, self.n_particles, self.obs_dim)
         returns = None if total_reward is None else total_reward.reshape(batch, self.n_particles)
-        return Rollout(final_states, returns)
+        return Rollout(final_states, returns, None if alive is None else alive.reshape(batch, self.n_particles))
 
     # ------------------------------------------------------------------ fitting: bootstrap, NLL
     def bootstrap_weights(self, buffer: TrajectoryBuffer) -> np.ndarray:

@@ -34,6 +34,13 @@ from sb3_mbrl.common.planners import Planner, resolve_planner
 from sb3_mbrl.common.planning import resolve_planning_dtype
 from sb3_mbrl.common.policies import MPCPolicy, resolve_objective, resolve_predictor
 from sb3_mbrl.common.predictors import Predictor
+from sb3_mbrl.common.values import (
+    TERMINAL_VALUES,
+    ValueLearner,
+    discounted_returns_to_go,
+    make_value_learner,
+    value_tail_steps,
+)
 
 SelfMPCAlgorithm = TypeVar("SelfMPCAlgorithm", bound="MPCAlgorithm")
 
@@ -86,6 +93,21 @@ class MPCAlgorithm(BaseAlgorithm):
     :param compile_planning: compile the planning network with ``torch.compile`` (2-35 s once per process;
         logged as ``rollout/planning_compile_s``); the batch dimension is dynamic, so changing populations do not
         recompile
+
+    :param terminal_value: what a plan's final state is worth beyond H (``sb3_mbrl.common.values``): None (nothing:
+        the paper's objective), ``"sac"`` / ``"td3"`` (Q(s, pi(s)) of Stable-Baselines3's SAC / TD3 trained on D, the
+        actor guiding the planner) or ``"td"`` (V(s) of the planner's own behaviour by n-step TD on D). With one,
+        the objective is sum_k gamma^k r~_{t+k} + gamma^H V(s~_{t+H}), gamma the learner's
+    :param value_kwargs: the value learner's settings: SAC's / TD3's constructor arguments (``gamma``,
+        ``learning_rate``, ``batch_size``, ``tau``, ``policy_kwargs``...), or the TD learner's (``gamma``, ``n_steps``,
+        ``learning_rate``, ``batch_size``, ``tau``, ``net_arch``)
+    :param value_updates_per_step: the value learner's gradient steps per transition added to D, run after each fit
+    :param value_learning_starts: transitions in D's training split before the value is first trained; until then
+        plans are scored without it
+    :param n_actor_plans: plans of the actor (SAC's or TD3's) among the first round's candidates (None: 1 with an
+        actor, 0 without)
+    :param actor_regularization: lambda of the penalty on a plan's first action for its squared distance from the
+        actor's (0: none)
     """
 
     policy_aliases: ClassVar[dict[str, type[MPCPolicy]]] = {"MlpPolicy": MPCPolicy}
@@ -116,6 +138,12 @@ class MPCAlgorithm(BaseAlgorithm):
         fit_updates_per_step: float = 0.5,
         planning_dtype: str = "float32",
         compile_planning: bool = False,
+        terminal_value: str | None = None,
+        value_kwargs: dict[str, Any] | None = None,
+        value_updates_per_step: float = 1.0,
+        value_learning_starts: int = 5_000,
+        n_actor_plans: int | None = None,
+        actor_regularization: float = 0.0,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -149,6 +177,25 @@ class MPCAlgorithm(BaseAlgorithm):
         check_float("fit_updates_per_step", fit_updates_per_step)
         resolve_planning_dtype(planning_dtype, "cpu")
         check_bool("compile_planning", compile_planning)
+        if terminal_value is not None and terminal_value not in TERMINAL_VALUES:
+            raise ValueError(f"terminal_value must be None or one of {list(TERMINAL_VALUES)}, got {terminal_value!r}")
+        if terminal_value is None and value_kwargs:
+            raise ValueError(f"value_kwargs={value_kwargs!r} is given but terminal_value is None")
+        if terminal_value is not None and not self.predictor_class.learns:
+            raise ValueError(
+                f"terminal_value={terminal_value!r} needs a learned predictor (the value is a function of observations, "
+                f"the simulator plans in physics states); got predictor={predictor!r}"
+            )
+        check_float("value_updates_per_step", value_updates_per_step)
+        check_int("value_learning_starts", value_learning_starts, minimum=0)
+        if n_actor_plans is not None:
+            check_int("n_actor_plans", n_actor_plans, minimum=0)
+        check_float("actor_regularization", actor_regularization)
+        if (n_actor_plans or actor_regularization) and terminal_value not in ("sac", "td3"):
+            raise ValueError(
+                f"n_actor_plans={n_actor_plans} and actor_regularization={actor_regularization} need an actor: "
+                f"terminal_value='sac' or 'td3' (got {terminal_value!r})"
+            )
         if env is not None:
             env = self.predictor_class.prepare_env(_make_env(env))
             _check_env(env, buffer_size)
@@ -189,6 +236,14 @@ class MPCAlgorithm(BaseAlgorithm):
         self.compile_planning = compile_planning
         # D's transitions ever added when the last fit started (fit_schedule="per_step" fits on what came since)
         self._transitions_at_last_fit = 0
+        self.terminal_value = terminal_value
+        self.value_kwargs = dict(value_kwargs or {})
+        self.value_updates_per_step = value_updates_per_step
+        self.value_learning_starts = value_learning_starts
+        self.n_actor_plans = n_actor_plans
+        self.actor_regularization = actor_regularization
+        # D's transitions ever added when the value was last trained (it trains on what came since)
+        self._transitions_at_last_value_fit = 0
 
     @abstractmethod
     def _predictor_kwargs(self) -> dict[str, Any]:
@@ -211,7 +266,10 @@ class MPCAlgorithm(BaseAlgorithm):
         return kwargs
 
     def train(self) -> None:
-        """Between two collection phases: fit the predictor on D (``fit_predictor``) and log its errors."""
+        """
+        Between two collection phases: fit the predictor on D (``fit_predictor``), train the terminal value
+        (``train_value``) and log their errors.
+        """
         losses = self.fit_predictor()
         self.logger.record("train/loss", losses[-1])
         self.logger.record("train/epochs", len(losses))
@@ -219,6 +277,64 @@ class MPCAlgorithm(BaseAlgorithm):
         self.logger.record("train/dataset_transitions", self.replay_buffer.n_transitions)
         for key, value in (self.validation_errors() or {}).items():
             self.logger.record(f"train/{key}", value)
+        if self.value_learner is not None:
+            self.train_value()
+            for key, value in (self.value_errors() or {}).items():
+                self.logger.record(f"value/{key}", value)
+
+    def train_value(self) -> int:
+        """
+        ``value_updates_per_step`` gradient steps of the value learner per transition added to D since its last
+        training, once D's training split holds ``value_learning_starts`` transitions (and a batch).
+
+        :return: the gradient steps run
+        """
+        buffer = self.replay_buffer
+        n_training = buffer.n_windows(1)
+        if n_training < max(self.value_learning_starts, 1) or n_training < self.value_learner.batch_size:
+            return 0
+        added = buffer.n_transitions_added
+        gradient_steps = math.ceil(self.value_updates_per_step * (added - self._transitions_at_last_value_fit))
+        self._transitions_at_last_value_fit = added
+        if gradient_steps > 0:
+            self.value_learner.train(gradient_steps, self.logger)
+        return gradient_steps
+
+    @th.no_grad()
+    def value_errors(self, n_episodes: int = 5) -> dict[str, float] | None:
+        """
+        How far the terminal value is from the discounted return the agent then earned, on the last ``n_episodes``
+        held-out episodes of D: V(s_t) against G_t = sum_k gamma^k r_{t+k}, at every t of a terminated episode and
+        at the t of a truncated one whose return-to-go is exact to 1% (``value_tail_steps``). None without a trained
+        value or such states.
+
+        :return: ``value_bias`` mean(V - G), ``value_abs_error`` mean |V - G|, ``value_relative_error``
+            mean |V - G| / mean |G|, ``value_return`` mean G
+        """
+        value_function = self.policy.value_function
+        if value_function is None or not value_function.ready:
+            return None
+        buffer, gamma = self.replay_buffer, self.policy.discount
+        held_out = [i for i, validation in enumerate(buffer.is_validation) if validation][-n_episodes:]
+        predicted, actual = [], []
+        for index in held_out:
+            states, _, rewards = buffer.episodes[index]
+            usable = len(rewards) if buffer.terminated[index] else len(rewards) - value_tail_steps(gamma)
+            if usable <= 0:
+                continue
+            states = th.as_tensor(states[:usable], device=self.device)
+            predicted.append(value_function.values(states).cpu().numpy().astype(np.float64))
+            actual.append(discounted_returns_to_go(rewards, gamma)[:usable])
+        if not predicted:
+            return None
+        predicted, actual = np.concatenate(predicted), np.concatenate(actual)
+        error = predicted - actual
+        return {
+            "value_bias": float(error.mean()),
+            "value_abs_error": float(np.abs(error).mean()),
+            "value_relative_error": float(np.abs(error).mean() / max(np.abs(actual).mean(), 1e-12)),
+            "value_return": float(actual.mean()),
+        }
 
     @property
     def predictor(self) -> Predictor:
@@ -244,6 +360,21 @@ class MPCAlgorithm(BaseAlgorithm):
         predictor_kwargs = {**self._predictor_kwargs(), **self.predictor_env_kwargs}
         predictor_kwargs.update(policy_kwargs.pop("predictor_kwargs", {}))
         planner_kwargs = {**self._planner_kwargs(), **policy_kwargs.pop("planner_kwargs", {})}
+        # the value learner first: the policy builds (and saves) the value it plans with from the learner's spec
+        self.value_learner: ValueLearner | None = None
+        if self.terminal_value is not None:
+            self.value_learner = make_value_learner(
+                self.terminal_value, self.observation_space, self.action_space, self.device, self.seed, self.value_kwargs
+            )
+            value_class, value_class_kwargs = self.value_learner.value_function_spec()
+            n_actor_plans = self.n_actor_plans if self.n_actor_plans is not None else int(value_class.has_actor)
+            policy_kwargs.update(
+                value_function_class=value_class,
+                value_function_kwargs=value_class_kwargs,
+                discount=self.value_learner.gamma,
+                n_actor_plans=n_actor_plans,
+                actor_regularization=self.actor_regularization,
+            )
         self.policy = self.policy_class(
             self.observation_space,
             self.action_space,
@@ -263,6 +394,9 @@ class MPCAlgorithm(BaseAlgorithm):
         self.replay_buffer = TrajectoryBuffer(
             self.policy.obs_dim, self.policy.act_dim, self.buffer_size, self.validation_fraction
         )
+        if self.value_learner is not None:
+            self.value_learner.attach(self.policy.value_function)
+            self.value_learner.set_buffer(self.replay_buffer)
         self._plan_state: th.Tensor | None = None  # warm start of the envs being trained on
         self._open_episodes: list[dict[str, list]] | None = None
 
@@ -500,11 +634,34 @@ class MPCAlgorithm(BaseAlgorithm):
 
     # ---------------------------------------------------------------- persistence
     def _excluded_save_params(self) -> list[str]:
-        excluded = ["replay_buffer", "_rng", "_random_policy_generator", "_plan_state", "_open_episodes"]
+        excluded = [
+            "replay_buffer",
+            "_rng",
+            "_random_policy_generator",
+            "_plan_state",
+            "_open_episodes",
+            "value_learner",
+        ]
         return [*super()._excluded_save_params(), *excluded]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.optimizer"] if self.policy.learns else ["policy"], []
+        state_dicts = ["policy", "policy.optimizer"] if self.policy.learns else ["policy"]
+        variables: list[str] = []
+        if self.value_learner is not None:
+            # the value's networks are in the policy; its optimizers (and SAC's entropy coefficient) beside it
+            learner_state_dicts, learner_variables = self.value_learner.torch_save_params()
+            state_dicts += [f"value_learner.{name}" for name in learner_state_dicts]
+            variables += [f"value_learner.{name}" for name in learner_variables]
+        return state_dicts, variables
+
+    @property
+    def actor_model(self) -> BaseAlgorithm | None:
+        """
+        The value learner's SAC / TD3 (``terminal_value="sac"`` or ``"td3"``; else None): an SB3 model whose
+        ``predict`` acts with the learned actor alone, far faster than planning (``evaluate_policy(model.actor_model,
+        env)``).
+        """
+        return getattr(self.value_learner, "model", None)
 
     def save(self, path: str | pathlib.Path | io.BufferedIOBase, *args, **kwargs) -> None:
         """Save the model (``.zip``) atomically: an interrupted save leaves the previous file intact."""
@@ -543,6 +700,8 @@ class MPCAlgorithm(BaseAlgorithm):
                 f"this model has {self.policy.obs_dim}, {self.policy.act_dim}"
             )
         self.replay_buffer = buffer
+        if self.value_learner is not None:
+            self.value_learner.set_buffer(buffer)
 
 
 class _EarlyStopping:

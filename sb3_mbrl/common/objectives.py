@@ -29,13 +29,17 @@ class Objective(ABC):
     def particle_values(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
         """The value of each particle of each plan, ``(batch, n_particles)``."""
 
-    def __call__(self, states: th.Tensor, rollout: Rollout) -> th.Tensor:
+    def __call__(self, states: th.Tensor, rollout: Rollout, terminal_values: th.Tensor | None = None) -> th.Tensor:
         """
         :param states: the states the plans start from, ``(batch, state_dim)``
         :param rollout: the predictor's rollout of each plan
+        :param terminal_values: what each particle's final state is worth beyond the horizon, already discounted,
+            added to its value before the particles are aggregated, ``(batch, n_particles)``
         :return: ``(batch,)``, higher is better
         """
         values = self.particle_values(states, rollout)
+        if terminal_values is not None:
+            values = values + terminal_values
         if not self.pessimism:
             return values.mean(dim=1)
         return values.mean(dim=1) - self.pessimism * values.std(dim=1, correction=0)

@@ -170,12 +170,15 @@ class Planner(ABC):
         warm_start: th.Tensor | None = None,
         warm_start_mask: th.Tensor | None = None,
         generator: th.Generator | None = None,
+        extra_plans: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         """
         :param score_fn: batched objective of plans ``(n_envs, n, horizon, act_dim)`` -> ``(n_envs, n)``
         :param n_envs: number of independent problems
         :param warm_start: already shifted, ``warm_start_shape(n_envs)``
         :param warm_start_mask: which envs use ``warm_start``, ``(n_envs,)`` bool; default: all
+        :param extra_plans: plans proposed from outside (a learned actor's), scored with the first round's
+            candidates (on top of the budget), ``(n_envs, n_extra, horizon, act_dim)``
         :return: the action to execute ``(n_envs, act_dim)`` and the new warm start (not yet shifted)
         """
 
@@ -230,6 +233,7 @@ class CEMPlanner(Planner):
         warm_start: th.Tensor | None = None,
         warm_start_mask: th.Tensor | None = None,
         generator: th.Generator | None = None,
+        extra_plans: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         """:return: first action of the best plan ``(n_envs, act_dim)`` and the elites, best first"""
         plans = self.sampler.sample(n_envs, self.n_candidates, self.horizon, device, generator)
@@ -238,6 +242,8 @@ class CEMPlanner(Planner):
             if warm_start_mask is not None:
                 warm_start = th.where(warm_start_mask[:, None, None, None], warm_start, seeded)
             plans = th.cat([warm_start, plans[:, self.n_elites :]], dim=1)
+        if extra_plans is not None:
+            plans = th.cat([plans, extra_plans], dim=1)
         elites, scores = top_plans(score_fn, plans, self.n_elites)
         for _ in range(self.n_iterations - 1):
             # keep the K best, resample N - K from N(mean, std) of the elites, per step and action dimension
@@ -333,6 +339,7 @@ class ICEMPlanner(CEMPlanner):
         warm_start: th.Tensor | None = None,
         warm_start_mask: th.Tensor | None = None,
         generator: th.Generator | None = None,
+        extra_plans: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         """:return: first action of the best plan scored ``(n_envs, act_dim)`` and [mean plan, elites best first]"""
         shape = (n_envs, 1, self.horizon, self.act_dim)
@@ -352,6 +359,8 @@ class ICEMPlanner(CEMPlanner):
             if kept is None:  # a cold start draws the would-be kept plans fresh, so every step scores as many
                 kept = self._sample(mean, std, self.n_kept, generator)
             extra = [kept, mean] if iteration == self.n_iterations - 1 else [kept]
+            if iteration == 0 and extra_plans is not None:
+                extra.append(extra_plans)
             plans = th.cat([plans, *extra], dim=1)
             elites, scores = top_plans(score_fn, plans, self.n_elites)
             if best_score is None:
@@ -424,6 +433,7 @@ class RandomShootingPlanner(Planner):
         warm_start: th.Tensor | None = None,
         warm_start_mask: th.Tensor | None = None,
         generator: th.Generator | None = None,
+        extra_plans: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         """:return: first action of the best plan ``(n_envs, act_dim)`` and that plan ``(n_envs, 1, horizon, act_dim)``"""
         if self.candidate_distribution == "uniform":
@@ -435,6 +445,8 @@ class RandomShootingPlanner(Planner):
             if warm_start_mask is not None:
                 warm_start = th.where(warm_start_mask[:, None, None, None], warm_start, plans[:, :1])
             plans = th.cat([warm_start, plans[:, 1:]], dim=1)
+        if extra_plans is not None:
+            plans = th.cat([plans, extra_plans], dim=1)
         best, scores = top_plans(score_fn, plans, 1)
         self.last_choice = PlanChoice(best[:, 0], scores[:, 0])
         return best[:, 0, 0], best

@@ -10,7 +10,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from sb3_mbrl.common.checks import check_bool, lookup_class
+from sb3_mbrl.common.checks import check_bool, check_float, check_int, lookup_class
 from sb3_mbrl.common.ensemble import ProbabilisticEnsemblePCP
 from sb3_mbrl.common.objectives import OBJECTIVES, Objective
 from sb3_mbrl.common.planners import Planner, resolve_planner
@@ -18,6 +18,7 @@ from sb3_mbrl.common.planning import PLANNING_DTYPES
 from sb3_mbrl.common.predictors import PlanConditionalPredictor, Predictor, scale_action
 from sb3_mbrl.common.recurrent import RecurrentPredictor
 from sb3_mbrl.common.simulator import MujocoPredictor
+from sb3_mbrl.common.values import TerminalValue
 
 # predictor="name" -> class, as SB3's policy_aliases. "pcp": the learned f_R (R=1: the ACP); "pe_pcp": a probabilistic
 # ensemble of them (R=1: PETS's model); "rnn": the ACP's network trained by BPTT (paper 3.3); "mujoco": the simulator
@@ -70,6 +71,16 @@ class MPCPolicy(BasePolicy):
     :param planning_dtype: ``"float32"`` or ``"bfloat16"``: the dtype of the learned network's planning copy (its
         matrix products and activations; normalisation, state updates and returns stay float32)
     :param compile_planning: run the planning copy through ``torch.compile``
+    :param value_function_class: a ``TerminalValue`` of the plans' final states (None: plans are worth their H
+        steps of reward and nothing after)
+    :param value_function_kwargs: its constructor arguments
+    :param discount: gamma of the objective with a terminal value: reward k steps into the plan counts gamma^k, the
+        final state's value gamma^H (1 without a value)
+    :param n_actor_plans: plans of the value's actor (``TerminalValue.has_actor``) scored with the first round's
+        candidates: the actor's action at each chunk start held for the chunk (R steps of a plan-conditional
+        predictor), rolled out through the model; the 2nd and later with N(0, 0.1) noise on every action
+    :param actor_regularization: lambda: each plan's score loses lambda x the mean squared distance of its first
+        action (the one executed) from the actor's action at s_t, in [-1, 1] units (0: none)
     """
 
     def __init__(
@@ -91,6 +102,11 @@ class MPCPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         planning_dtype: str = "float32",
         compile_planning: bool = False,
+        value_function_class: type[TerminalValue] | None = None,
+        value_function_kwargs: dict[str, Any] | None = None,
+        discount: float = 1.0,
+        n_actor_plans: int = 0,
+        actor_regularization: float = 0.0,
     ):
         if planning_dtype not in PLANNING_DTYPES:
             raise ValueError(f"planning_dtype must be one of {list(PLANNING_DTYPES)}, got {planning_dtype!r}")
@@ -138,6 +154,25 @@ class MPCPolicy(BasePolicy):
         # copies: loading parameters into these buffers must never write into the env's action space
         self.register_buffer("action_low", th.tensor(action_space.low, dtype=th.float32).reshape(-1))
         self.register_buffer("action_high", th.tensor(action_space.high, dtype=th.float32).reshape(-1))
+        self.value_function_class = value_function_class
+        self.value_function_kwargs = dict(value_function_kwargs or {})
+        self.discount = check_float("discount", discount, below=1.0 + 1e-12)
+        self.n_actor_plans = check_int("n_actor_plans", n_actor_plans, minimum=0)
+        self.actor_regularization = check_float("actor_regularization", actor_regularization)
+        self.value_function: TerminalValue | None = None
+        if value_function_class is not None:
+            if not self.predictor.learns:
+                raise ValueError(
+                    f"a terminal value needs a learned predictor, whose states are observations; "
+                    f"{self.predictor_class.__name__} rolls out {type(self.predictor).__name__} states"
+                )
+            self.value_function = value_function_class(**self.value_function_kwargs)
+        has_actor = self.value_function is not None and self.value_function.has_actor
+        if (n_actor_plans or actor_regularization) and not has_actor:
+            raise ValueError(
+                f"n_actor_plans={n_actor_plans} and actor_regularization={actor_regularization} need a terminal value "
+                "with an actor (terminal_value='sac' or 'td3'); set them to 0"
+            )
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -160,6 +195,11 @@ class MPCPolicy(BasePolicy):
             pessimism=self.pessimism,
             net_arch=self.net_arch,
             activation_fn=self.activation_fn,
+            value_function_class=self.value_function_class,
+            value_function_kwargs=self.value_function_kwargs,
+            discount=self.discount,
+            n_actor_plans=self.n_actor_plans,
+            actor_regularization=self.actor_regularization,
         )
         return data
 
@@ -168,22 +208,74 @@ class MPCPolicy(BasePolicy):
         """Whether there is a model to fit (False for the simulator)."""
         return self.predictor.learns
 
-    def score(self, observations: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> th.Tensor:
+    @property
+    def uses_value(self) -> bool:
+        """Whether plans are scored with the terminal value (there is one, and it has been trained)."""
+        return self.value_function is not None and self.value_function.ready
+
+    def score(
+        self,
+        observations: th.Tensor,
+        plans: th.Tensor,
+        generator: th.Generator | None = None,
+        actor_actions: th.Tensor | None = None,
+    ) -> th.Tensor:
         """
-        Objective of each plan under the model: all plans of all envs in one rollout.
+        Objective of each plan under the model: all plans of all envs in one rollout (with a terminal value:
+        # sum_k gamma^k r~_{t+k} + gamma^H alive~ V(s~_{t+H}), per particle).
 
         :param observations: s_t, ``(n_envs, obs_dim)``
         :param plans: ``(n_envs, n_candidates, horizon, act_dim)``
+        :param actor_actions: the actor's action at s_t ``(n_envs, act_dim)``, for ``actor_regularization``
         :return: ``(n_envs, n_candidates)``
         """
-        n_envs, n_plans = plans.shape[:2]
+        n_envs, n_plans, horizon = plans.shape[:3]
+        first_actions = plans[:, :, 0]
         if self.planning_action_noise > 0:
             noise = th.randn(plans.shape, generator=generator, device=plans.device)
             plans = (plans + self.planning_action_noise * noise).clamp_(-1.0, 1.0)
         states = self.predictor.planning_states(observations)
         states = states[:, None].expand(n_envs, n_plans, states.shape[-1]).reshape(n_envs * n_plans, -1)
-        rollout = self.predictor.planning_rollout(states, plans.reshape(n_envs * n_plans, *plans.shape[2:]), generator)
-        return self.objective(states, rollout).reshape(n_envs, n_plans)
+        flat_plans = plans.reshape(n_envs * n_plans, *plans.shape[2:])
+        discount = self.discount if self.value_function is not None else 1.0
+        rollout = self.predictor.planning_rollout(states, flat_plans, generator, discount)
+        terminal_values = None
+        if self.uses_value:
+            final = rollout.final_states
+            terminal_values = self.value_function.values(final.reshape(-1, final.shape[-1])).reshape(final.shape[:2])
+            if rollout.alive is not None:
+                terminal_values = terminal_values * rollout.alive
+            terminal_values = discount**horizon * terminal_values
+        scores = self.objective(states, rollout, terminal_values).reshape(n_envs, n_plans)
+        if actor_actions is not None and self.actor_regularization:
+            distance = (first_actions - actor_actions[:, None]).square().mean(dim=-1)
+            scores = scores - self.actor_regularization * distance
+        return scores
+
+    def actor_plans(self, observations: th.Tensor, generator: th.Generator | None = None) -> th.Tensor:
+        """
+        ``n_actor_plans`` plans of the value's actor: at each chunk start (every R steps of a plan-conditional
+        predictor, every step of a one-step model) the actor's action at the predicted state, held for the chunk;
+        the chunk rolled out through the model (the particles' mean state). The 2nd and later plans add N(0, 0.1)
+        noise to every action.
+
+        :param observations: ``(n_envs, obs_dim)``
+        :return: ``(n_envs, n_actor_plans, horizon, act_dim)`` in [-1, 1]
+        """
+        horizon, chunk = self.planner.horizon, getattr(self.predictor, "plan_range", 1)
+        states = self.predictor.planning_states(observations)
+        chunks = []
+        for start in range(0, horizon, chunk):
+            length = min(chunk, horizon - start)
+            actions = self.value_function.actions(states)
+            chunks.append(actions[:, None].expand(-1, length, -1))
+            if start + length < horizon:
+                states = self.predictor.planning_rollout(states, chunks[-1], generator).final_states.mean(dim=1)
+        plan = th.cat(chunks, dim=1)[:, None].repeat(1, self.n_actor_plans, 1, 1)
+        if self.n_actor_plans > 1:
+            noise = th.randn(plan[:, 1:].shape, generator=generator, device=plan.device)
+            plan[:, 1:] = (plan[:, 1:] + 0.1 * noise).clamp_(-1.0, 1.0)
+        return plan
 
     @th.no_grad()
     def plan(
@@ -203,13 +295,20 @@ class MPCPolicy(BasePolicy):
         """
         if warm_start is not None:
             warm_start = self.planner.shift(warm_start, generator)
+        actor_actions = extra_plans = None
+        if self.uses_value and self.value_function.has_actor:
+            if self.actor_regularization:
+                actor_actions = self.value_function.actions(self.predictor.planning_states(observations))
+            if self.n_actor_plans:
+                extra_plans = self.actor_plans(observations, generator)
         return self.planner.optimize(
-            lambda plans: self.score(observations, plans, generator),
+            lambda plans: self.score(observations, plans, generator, actor_actions),
             observations.shape[0],
             device=observations.device,
             warm_start=warm_start,
             warm_start_mask=warm_start_mask,
             generator=generator,
+            extra_plans=extra_plans,
         )
 
     def scale_action(self, action: th.Tensor) -> th.Tensor:

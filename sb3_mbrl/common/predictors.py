@@ -33,12 +33,28 @@ class Rollout(NamedTuple):
     What F_H(s_t, a_t..a_{t+H-1}) predicts for a batch of plans, for the objective.
 
     :param final_states: s~_{t+H}, ``(batch, n_particles, state_dim)``
-    :param returns: predicted sum of rewards over the plan, counted until a (predicted) termination,
-        ``(batch, n_particles)``; None when the predictor does not predict rewards
+    :param returns: predicted sum of rewards over the plan (discounted where the rollout was given a discount),
+        counted until a (predicted) termination, ``(batch, n_particles)``; None when the predictor does not predict
+        rewards
+    :param alive: predicted probability that the plan has not terminated by its end, ``(batch, n_particles)``;
+        None where no termination is predicted (the model has seen none, or the env never terminates)
     """
 
     final_states: th.Tensor
     returns: th.Tensor | None
+    alive: th.Tensor | None = None
+
+
+def chunk_discount(discount: float, start: int, n_steps: int) -> float:
+    """
+    The weight of the reward sum of a chunk of ``n_steps`` steps starting ``start`` steps into a plan:
+    gamma^start * (1 + gamma + ... + gamma^(n-1)) / n, the mean of its steps' discounts. A plan-conditional
+    predictor gives one reward sum per chunk of R steps; this weight discounts it exactly when the reward is the same
+    at every step of the chunk (and always when gamma = 1 or R = 1).
+    """
+    if discount == 1.0:
+        return 1.0
+    return discount**start * (1.0 - discount**n_steps) / (n_steps * (1.0 - discount))
 
 
 class Predictor(nn.Module, ABC):
@@ -71,16 +87,23 @@ class Predictor(nn.Module, ABC):
         return observations
 
     @abstractmethod
-    def rollout(self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> Rollout:
+    def rollout(
+        self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None, discount: float = 1.0
+    ) -> Rollout:
         """
         :param states: ``(batch, state_dim)``
         :param plans: actions in [-1, 1], ``(batch, horizon, act_dim)``
         :param generator: the draws of a stochastic model (its particles) come from it (None: torch's global one)
+        :param discount: gamma: the reward k steps into the plan counts gamma^k (1: the plain sum)
         """
 
-    def planning_rollout(self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> Rollout:
+    def planning_rollout(
+        self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None, discount: float = 1.0
+    ) -> Rollout:
         """``rollout`` as the planner calls it: with the planning copy of a learned model's network, if it has one."""
-        return self.rollout(states, plans, generator)
+        if discount == 1.0:  # a predictor written before discounts (rollout(states, plans, generator)) plugs in still
+            return self.rollout(states, plans, generator)
+        return self.rollout(states, plans, generator, discount)
 
     def configure_planning(self, dtype: th.dtype = th.float32, compile: bool = False) -> None:
         """
@@ -274,8 +297,10 @@ class PlanConditionalPredictor(Predictor):
             self._planning_key = key
         return self._planning_network
 
-    def planning_rollout(self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> Rollout:
-        return self.rollout(states, plans, generator, network=self.planning_network())
+    def planning_rollout(
+        self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None, discount: float = 1.0
+    ) -> Rollout:
+        return self.rollout(states, plans, generator, discount, network=self.planning_network())
 
     @property
     def planning_compile_seconds(self) -> float:
@@ -361,27 +386,38 @@ class PlanConditionalPredictor(Predictor):
         states: th.Tensor,
         plans: th.Tensor,
         generator: th.Generator | None = None,
+        discount: float = 1.0,
         network: PlanningNetwork | None = None,
     ) -> Rollout:
         """
         # F_H(s_t, a_t..a_{t+H-1}): f_R applied ceil(H / R) times, the last chunk with R' = H mod R actions;
-        # the return sums each chunk's reward times the predicted probability of being alive at its start.
+        # the return sums each chunk's reward times the predicted probability of being alive at its start
+        # (and times ``chunk_discount`` with a discount).
 
         :param states: ``(batch, obs_dim)``
         :param plans: ``(batch, horizon, act_dim)``
+        :param discount: gamma of the return (1: the plain sum)
         :param network: the planning copy to run instead of the modules
-        :return: s~_{t+H} ``(batch, 1, obs_dim)`` and the predicted return ``(batch, 1)`` (or None)
+        :return: s~_{t+H} ``(batch, 1, obs_dim)``, the predicted return ``(batch, 1)`` (or None) and the probability
+            of being alive at the end ``(batch, 1)`` (or None)
         """
         total_reward = alive = None
-        for start in range(0, plans.shape[1], self.plan_range):
+        horizon = plans.shape[1]
+        for start in range(0, horizon, self.plan_range):
             states, reward_sums, termination = self(states, plans[:, start : start + self.plan_range], network=network)
             if reward_sums is not None:
                 if alive is not None:
                     reward_sums = alive * reward_sums
+                if discount != 1.0:
+                    reward_sums = reward_sums * chunk_discount(discount, start, min(self.plan_range, horizon - start))
                 total_reward = reward_sums if total_reward is None else total_reward + reward_sums
             if termination is not None:
                 alive = 1.0 - termination if alive is None else alive * (1.0 - termination)
-        return Rollout(states[:, None], None if total_reward is None else total_reward[:, None])
+        return Rollout(
+            states[:, None],
+            None if total_reward is None else total_reward[:, None],
+            None if alive is None else alive[:, None],
+        )
 
     # ------------------------------------------------------------------ fitting on windows of D
     def _device(self) -> th.device:

@@ -315,8 +315,12 @@ class MujocoPredictor(Predictor):
     def planning_states(self, observations: th.Tensor) -> th.Tensor:
         return observations[:, -self.simulator.state_size :]
 
-    def rollout(self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None) -> Rollout:
+    def rollout(
+        self, states: th.Tensor, plans: th.Tensor, generator: th.Generator | None = None, discount: float = 1.0
+    ) -> Rollout:
         """:return: final physics states ``(batch, 1, n_physics)`` and returns ``(batch, 1)``, float64"""
+        if discount != 1.0:
+            raise ValueError(f"the simulator sums its rewards undiscounted (discount=1), got discount={discount}")
         actions = scale_action(plans, self.action_low, self.action_high).cpu().numpy()
         final, returns = self.simulator.rollout(states.cpu().numpy(), actions)
         return Rollout(

@@ -65,6 +65,15 @@ class PCPMPC(MPCAlgorithm):
         multiplies it fast: AMX / AVX-512 BF16 CPUs, CUDA; else float32): the dtype of the network's planning copy,
         made once per fit (training, normalisation, state updates and returns stay float32)
     :param compile_planning: compile the planning network (``torch.compile``, 2-35 s once per process)
+    :param terminal_value: a learned value of the plans' final states (README "Value-guided planning"): None (the
+        paper's objective, H steps of reward), ``"sac"`` or ``"td3"`` (Stable-Baselines3's SAC / TD3 trained on D:
+        Q(s, pi(s)) at s~_{t+H}, the actor's plan among the candidates), ``"td"`` (V(s) of the planner by n-step TD)
+    :param value_kwargs: the value learner's settings (SAC's / TD3's constructor arguments: ``gamma``,
+        ``learning_rate``, ``policy_kwargs``...; the TD learner's ``gamma``, ``n_steps``, ``net_arch``...)
+    :param value_updates_per_step: the value learner's gradient steps per new transition of D
+    :param value_learning_starts: transitions in D before the value is trained and used
+    :param n_actor_plans: the actor's plans among the candidates (None: 1 with SAC / TD3)
+    :param actor_regularization: penalty weight on the executed action's squared distance from the actor's
     :param predict_delta: predict s_{t+R} - s_t (the paper predicts the raw state s_{t+R})
     :param policy_kwargs: ``net_arch`` (default ``[256, 256, 256]``; paper nine layers of 1000), ``activation_fn``
         (default SELU, as the paper), ``optimizer_class``, ``optimizer_kwargs``; ``predictor_kwargs`` and
@@ -106,6 +115,12 @@ class PCPMPC(MPCAlgorithm):
         fit_updates_per_step: float = 0.5,
         planning_dtype: str = "float32",
         compile_planning: bool = False,
+        terminal_value: str | None = None,
+        value_kwargs: dict[str, Any] | None = None,
+        value_updates_per_step: float = 1.0,
+        value_learning_starts: int = 5_000,
+        n_actor_plans: int | None = None,
+        actor_regularization: float = 0.0,
         predict_delta: bool = True,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -143,6 +158,12 @@ class PCPMPC(MPCAlgorithm):
             fit_updates_per_step=fit_updates_per_step,
             planning_dtype=planning_dtype,
             compile_planning=compile_planning,
+            terminal_value=terminal_value,
+            value_kwargs=value_kwargs,
+            value_updates_per_step=value_updates_per_step,
+            value_learning_starts=value_learning_starts,
+            n_actor_plans=n_actor_plans,
+            actor_regularization=actor_regularization,
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,

@@ -1,0 +1,42 @@
+# PCPMPC with a learned terminal value (README "Value-guided planning"): `--algo pcpmpc_value` is PCPMPC with these
+# entries and its own -optimize search space. The plan's score is its H steps of predicted (discounted) reward plus
+# gamma^H Q(s~_{t+H}, pi(s~_{t+H})) of Stable-Baselines3's SAC, trained on the real transitions of D; SAC's actor
+# proposes one plan among the candidates. gamma is the value learner's (value_kwargs).
+
+default:
+  policy: 'MlpPolicy'
+  n_timesteps: !!float 1e5
+  n_envs: 4
+  terminal_value: 'sac'
+
+# HalfCheetah's planner of pcpmpc.yml (R=5, iCEM N=59) with a shorter plan: the value sees past it
+HalfCheetah-v5:
+  policy: 'MlpPolicy'
+  n_timesteps: !!float 1e5
+  n_envs: 4
+  plan_range: 5
+  horizon: 10
+  planner: 'icem'
+  n_candidates: 59
+  policy_kwargs: "dict(planner_kwargs=dict(noise_beta=0.25))"
+  terminal_value: 'sac'
+  value_kwargs:
+    gamma: 0.99
+  value_learning_starts: 5000
+  value_updates_per_step: 1.0
+
+# Swimmer's long plan of pcpmpc.yml; TD3 with the zoo's Swimmer settings (gamma 0.9999, 400-300 units) as the value
+Swimmer-v5:
+  policy: 'MlpPolicy'
+  n_timesteps: !!float 2e5
+  n_envs: 4
+  plan_range: 50
+  horizon: 100
+  terminal_value: 'td3'
+  value_kwargs:
+    gamma: 0.9999
+    learning_rate: !!float 1e-3
+    policy_kwargs:
+      net_arch: [400, 300]
+  value_learning_starts: 5000
+  value_updates_per_step: 1.0
