@@ -33,7 +33,8 @@ def test_rollout_applies_f_r_ceil_h_over_r_times():
     for predict_delta in (True, False):
         predictor = make_predictor(predict_delta=predict_delta)
         states, plans = th.randn(6, 3), th.rand(6, 13, 2) * 2 - 1
-        final, total = predictor.rollout(states, plans)
+        rollout = predictor.rollout(states, plans)
+        final, total = rollout.final_states, rollout.returns
         s1, r1, _ = predictor(states, plans[:, :5])
         s2, r2, _ = predictor(s1, plans[:, 5:10])
         s3, r3, _ = predictor(s2, plans[:, 10:])
