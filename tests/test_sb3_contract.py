@@ -156,7 +156,9 @@ def test_get_and_set_parameters_round_trip(algorithm, tmp_path):
     original = copy.deepcopy(model.get_parameters())
     expected = {"policy", "policy.optimizer"}
     if SMALL[algorithm].get("terminal_value") == "sac":  # SAC's optimizers beside the policy (its networks are in it)
-        expected |= {f"value_learner.model.{name}" for name in ("actor.optimizer", "critic.optimizer", "ent_coef_optimizer")}
+        expected |= {
+            f"value_learner.model.{name}" for name in ("actor.optimizer", "critic.optimizer", "ent_coef_optimizer")
+        }
     assert set(original) == expected
     # non-float entries (the predictor's flags) travel unchanged; the float ones are changed
     assert any(not value.is_floating_point() for value in original["policy"].values())

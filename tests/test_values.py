@@ -120,7 +120,9 @@ def test_actor_regularization_pulls_the_executed_action_to_the_actor():
     plans = th.stack([UP, -UP * 0.5, DOWN])[None]
     plans[0, 0, 0] = -1.0  # the best plan without the penalty starts away from the actor's +1
     free = walk_policy(value=True).score(observations, plans)
-    penalised = walk_policy(value=True, actor_regularization=100.0).score(observations, plans, actor_actions=UP[0][None])
+    penalised = walk_policy(value=True, actor_regularization=100.0).score(
+        observations, plans, actor_actions=UP[0][None]
+    )
     assert free.argmax() == 0 and penalised.argmax() == 1
 
 
@@ -213,8 +215,12 @@ def trained(terminal_value: str, algorithm=PCPMPC, **kwargs) -> PCPMPC:
         settings = {k: v for k, v in settings.items() if k not in ("plan_range", "batch_size")}
         settings.update(ensemble_size=2, n_particles=2)
     model = algorithm(
-        "MlpPolicy", point_mass(), terminal_value=terminal_value, value_kwargs=LEARNER_KWARGS[terminal_value],
-        seed=0, **settings
+        "MlpPolicy",
+        point_mass(),
+        terminal_value=terminal_value,
+        value_kwargs=LEARNER_KWARGS[terminal_value],
+        seed=0,
+        **settings,
     )
     return model.learn(200)
 

@@ -364,7 +364,12 @@ class MPCAlgorithm(BaseAlgorithm):
         self.value_learner: ValueLearner | None = None
         if self.terminal_value is not None:
             self.value_learner = make_value_learner(
-                self.terminal_value, self.observation_space, self.action_space, self.device, self.seed, self.value_kwargs
+                self.terminal_value,
+                self.observation_space,
+                self.action_space,
+                self.device,
+                self.seed,
+                self.value_kwargs,
             )
             value_class, value_class_kwargs = self.value_learner.value_function_spec()
             n_actor_plans = self.n_actor_plans if self.n_actor_plans is not None else int(value_class.has_actor)
@@ -504,7 +509,9 @@ class MPCAlgorithm(BaseAlgorithm):
         if self.fit_schedule == "epochs":
             return [steps_per_pass] * self.n_epochs
         total = max(1, math.ceil(self.fit_updates_per_step * max(new_transitions, 0)))
-        return [steps_per_pass] * (total // steps_per_pass) + ([total % steps_per_pass] if total % steps_per_pass else [])
+        return [steps_per_pass] * (total // steps_per_pass) + (
+            [total % steps_per_pass] if total % steps_per_pass else []
+        )
 
     def _no_training_data_message(self) -> str:
         buffer = self.replay_buffer

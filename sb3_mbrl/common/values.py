@@ -313,8 +313,9 @@ class TDValueLearner(ValueLearner):
 
     def _set_normalization(self) -> None:
         value, states = self.value_function, self.buffer.states()
-        rewards = np.concatenate([r for (_, _, r), held_out in zip(self.buffer.episodes, self.buffer.is_validation)
-                                  if not held_out])
+        rewards = np.concatenate(
+            [r for (_, _, r), held_out in zip(self.buffer.episodes, self.buffer.is_validation) if not held_out]
+        )
         value.obs_mean.copy_(th.as_tensor(states.mean(axis=0)))
         value.obs_std.copy_(th.as_tensor(np.maximum(states.std(axis=0), 1e-6)))
         value.value_scale.fill_(max(float(np.abs(rewards).mean()), 1e-3) / (1.0 - self.gamma))
