@@ -16,8 +16,9 @@ algorithm's defaults of the day instead (``--algo pets`` for PETS), with the sam
 
     PYTHONPATH=/tmp/before python benchmarks/behaviour_check.py run --package-defaults --algo pets --out /tmp/b.npz
 
-Where the package has ``planning_dtype``, the run plans in float32 (``--planning-dtype``), the path every model took
-before that setting existed; ``--planning-dtype default`` with ``--package-defaults`` takes the package's default.
+Where the package has ``planning_dtype`` and ``fit_schedule``, the run plans in float32 (``--planning-dtype``) and
+fits by the paper's epochs, the path every model took before those settings existed; ``--planning-dtype default``
+with ``--package-defaults`` takes the package's defaults of both.
 """
 
 import argparse
@@ -73,12 +74,15 @@ def run(args: argparse.Namespace) -> None:
     th.set_num_threads(1)
     env = RecordActions(make_vec_env(args.env, n_envs=args.n_envs, seed=args.seed))
     algorithm = {"pcpmpc": PCPMPC, "pets": PETS}[args.algo]
-    # the float32 planning path (the only one before planning_dtype existed), where the package has the setting
-    dtype = {"planning_dtype": args.planning_dtype} if "planning_dtype" in inspect.signature(algorithm).parameters else {}
+    # the float32 planning path and the paper's epochs (the only ones before these settings existed), where the package
+    # has the settings
+    parameters = inspect.signature(algorithm).parameters
+    legacy = {"planning_dtype": args.planning_dtype, "fit_schedule": "epochs"}
+    pinned = {name: value for name, value in legacy.items() if name in parameters}
     if args.package_defaults:
-        model = algorithm(env, seed=args.seed, **({} if args.planning_dtype == "default" else dtype))
+        model = algorithm(env, seed=args.seed, **({} if args.planning_dtype == "default" else pinned))
     elif args.algo == "pcpmpc":
-        model = PCPMPC(env, seed=args.seed, **SETTINGS, **dtype)
+        model = PCPMPC(env, seed=args.seed, **SETTINGS, **pinned)
     else:
         raise SystemExit("--algo pets needs --package-defaults (the spelled-out settings are PCPMPC's)")
     started = time.time()
@@ -122,7 +126,9 @@ def main(argv: list[str] | None = None) -> None:
     run_parser.add_argument("--algo", choices=["pcpmpc", "pets"], default="pcpmpc")
     run_parser.add_argument("--package-defaults", action="store_true", help="the algorithm's defaults, not SETTINGS")
     run_parser.add_argument(
-        "--planning-dtype", default="float32", help="given where the package has it; 'default': its default"
+        "--planning-dtype",
+        default="float32",
+        help="given where the package has it (with fit_schedule='epochs'); 'default': the package's defaults of both",
     )
     compare_parser = commands.add_parser("compare")
     compare_parser.add_argument("before")

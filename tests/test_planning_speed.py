@@ -154,7 +154,7 @@ def test_per_step_schedule_does_updates_per_new_transition():
         assert n_updates == math.ceil(0.3 * (added - previous))
         previous = added
     # the paper's schedule: n_epochs passes over D's training windows
-    paper = PCPMPC(env, seed=0, **{**TINY, "n_random_episodes": 2, "n_epochs": 3})
+    paper = PCPMPC(env, seed=0, fit_schedule="epochs", **{**TINY, "n_random_episodes": 2, "n_epochs": 3})
     fits = record_fits(paper)
     paper.learn(600)
     assert len(fits) >= 2
