@@ -9,8 +9,7 @@ default:
   n_timesteps: !!float 5e4
   n_envs: 4
 
-# learning curves at 200k env steps: 61.2 / 48.7 (seeds 0 / 1, bfloat16 compiled, per_step), 35.0 / 69.0 (float32,
-# epochs); earlier (float32, epochs): 62.9 (seed 0), sb3_mbrl.compare 53.8 +- 9.7 (seeds 0-2).
+# the learning curve in the README: 62.9 at 200k env steps (seed 0); sb3_mbrl.compare: 53.8 +- 9.7 (seeds 0-2).
 # iCEM (N=59, noise_beta=2, init_std=1) is the better planner with the exact model (179.0 against 151.5, seed 0) but
 # with the learned PCP it is behind CEM until 80k env steps (18.0 vs 40.9; the main job at 50k: -2.2 vs 58.9) and
 # ahead from 100k (92.1 vs 51.7 at 120k), one seed: Swimmer keeps CEM, which serves the 50k main job.

@@ -84,13 +84,11 @@ class MPCAlgorithm(BaseAlgorithm):
     :param fit_schedule: how long a fit is: ``"epochs"``, ``n_epochs`` passes over D's training samples (the
         paper's; a fit's cost grows with D); ``"per_step"``, ``fit_updates_per_step`` gradient steps per transition
         added to D since the last fit (the cost per env step does not grow with D), in rounds of one pass over D
-        (at most) for the loss and early stopping; every fit continues from the last one's weights (the default:
-        the learning curves of README "Planning speed" learned as well as with the paper's, at a cost per env step
-        that stays flat)
+        (at most) for the loss and early stopping; every fit continues from the last one's weights
     :param fit_updates_per_step: gradient steps per new transition with ``fit_schedule="per_step"``
-    :param planning_dtype: the dtype the learned network plans in: ``"float32"``, ``"bfloat16"`` (a copy of the
-        weights made once per fit; normalisation, the state update and the returns stay float32), or ``"auto"`` (the
-        default): bfloat16 where the device multiplies it fast (a CPU with AMX or AVX-512 BF16, a CUDA device that
+    :param planning_dtype: the dtype the learned network plans in: ``"float32"`` (the default), ``"bfloat16"`` (a
+        copy of the weights made once per fit; normalisation, the state update and the returns stay float32), or
+        ``"auto"``: bfloat16 where the device multiplies it fast (a CPU with AMX or AVX-512 BF16, a CUDA device that
         supports it), float32 elsewhere
     :param compile_planning: compile the planning network with ``torch.compile`` (2-35 s once per process;
         logged as ``rollout/planning_compile_s``); the batch dimension is dynamic, so changing populations do not
@@ -136,9 +134,9 @@ class MPCAlgorithm(BaseAlgorithm):
         buffer_size: int = 1_000_000,
         validation_fraction: float = 0.1,
         early_stopping_patience: int | None = None,
-        fit_schedule: str = "per_step",
+        fit_schedule: str = "epochs",
         fit_updates_per_step: float = 0.5,
-        planning_dtype: str = "auto",
+        planning_dtype: str = "float32",
         compile_planning: bool = False,
         terminal_value: str | None = None,
         value_kwargs: dict[str, Any] | None = None,

@@ -58,13 +58,12 @@ class PCPMPC(MPCAlgorithm):
     :param validation_fraction: fraction of episodes held out to measure the validation loss
     :param early_stopping_patience: end a fit after this many epochs without improvement of the held-out loss and
         keep its best epoch (None: always ``n_epochs``)
-    :param fit_schedule: ``"per_step"`` (the default): ``fit_updates_per_step`` gradient steps per transition added
-        since the last fit, whatever the size of D; ``"epochs"``: each fit is ``n_epochs`` passes over D (the
-        paper's, ``hyperparams/pcpmpc-paper.yml``)
+    :param fit_schedule: ``"epochs"``: each fit is ``n_epochs`` passes over D (the paper's); ``"per_step"``:
+        ``fit_updates_per_step`` gradient steps per transition added since the last fit, whatever the size of D
     :param fit_updates_per_step: gradient steps per new transition with ``fit_schedule="per_step"``
-    :param planning_dtype: ``"auto"`` (the default: bfloat16 where the device multiplies it fast, AMX / AVX-512 BF16
-        CPUs and CUDA, else float32), ``"bfloat16"`` or ``"float32"`` (the paper's): the dtype of the network's
-        planning copy, made once per fit (training, normalisation, state updates and returns stay float32)
+    :param planning_dtype: ``"float32"`` (the default), ``"bfloat16"`` or ``"auto"`` (bfloat16 where the device
+        multiplies it fast: AMX / AVX-512 BF16 CPUs, CUDA; else float32): the dtype of the network's planning copy,
+        made once per fit (training, normalisation, state updates and returns stay float32)
     :param compile_planning: compile the planning network (``torch.compile``, 2-35 s once per process)
     :param terminal_value: a learned value of the plans' final states (README "Value-guided planning"): None (the
         paper's objective, H steps of reward), ``"sac"`` or ``"td3"`` (Stable-Baselines3's SAC / TD3 trained on D:
@@ -112,9 +111,9 @@ class PCPMPC(MPCAlgorithm):
         buffer_size: int = 1_000_000,
         validation_fraction: float = 0.1,
         early_stopping_patience: int | None = None,
-        fit_schedule: str = "per_step",
+        fit_schedule: str = "epochs",
         fit_updates_per_step: float = 0.5,
-        planning_dtype: str = "auto",
+        planning_dtype: str = "float32",
         compile_planning: bool = False,
         terminal_value: str | None = None,
         value_kwargs: dict[str, Any] | None = None,

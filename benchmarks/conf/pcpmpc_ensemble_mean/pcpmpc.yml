@@ -3,8 +3,9 @@
 # noise_beta 0.25) with predictor 'pe_pcp': 5 Gaussian members on bootstrap resamples of D, 5 particles per plan
 # (one per member, TS-inf), each particle following its member's mean (sample=False: no draws from the Gaussians).
 # The best ensemble configuration of issue 11 (README, "The ensemble PCP, PETS and PPO on HalfCheetah-v5").
-# It plans in bfloat16 with a compiled network: 2.34x faster than float32 eager, bfloat16 eager 1.82x (README,
-# "Planning speed").
+# It plans in bfloat16 with a compiled network (2.34x faster than float32 eager, bfloat16 eager 1.82x) and fits 0.5
+# gradient steps per new transition: 939.3 at 100k against float32 + epochs 990.1 (means of seeds 0, 1), 1.3-1.5x
+# faster end to end (README, "Planning speed").
 HalfCheetah-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 1e5
@@ -16,6 +17,7 @@ HalfCheetah-v5:
   predictor: 'pe_pcp'
   planning_dtype: 'bfloat16'
   compile_planning: True
+  fit_schedule: 'per_step'
   policy_kwargs: "dict(planner_kwargs=dict(noise_beta=0.25), predictor_kwargs=dict(ensemble_size=5, n_particles=5, propagation='ts_inf', sample=False))"
 
 # Swimmer-v5's entry of hyperparams/pcpmpc.yml (R=50, H=100, the paper's CEM) with the same ensemble (not run: see
