@@ -13,7 +13,7 @@ from torch import nn
 from sb3_mbrl.common.buffers import TrajectoryBuffer
 from sb3_mbrl.common.checks import check_int
 from sb3_mbrl.common.planning import PlanningNetwork
-from sb3_mbrl.common.predictors import Batch, PlanConditionalPredictor, Rollout, chunk_discount
+from sb3_mbrl.common.predictors import Batch, PlanConditionalPredictor, Rollout, add_chunk, chunk_discount
 
 PROPAGATIONS = ("ts_inf", "ts_1")
 
@@ -236,16 +236,13 @@ class ProbabilisticEnsemblePCP(PlanConditionalPredictor):
                 grouped, chunk.reshape(self.ensemble_size, -1, *chunk.shape[1:]), generator=generator, network=network
             )
             particles = _ungroup(next_states, order)
-            if reward_sums is not None:
-                reward_sums = _ungroup(reward_sums, order)
-                if alive is not None:
-                    reward_sums = alive * reward_sums
-                if discount != 1.0:
-                    reward_sums = reward_sums * chunk_discount(discount, start, min(self.plan_range, horizon - start))
-                total_reward = reward_sums if total_reward is None else total_reward + reward_sums
-            if termination is not None:
-                termination = _ungroup(termination, order)
-                alive = 1.0 - termination if alive is None else alive * (1.0 - termination)
+            total_reward, alive = add_chunk(
+                total_reward,
+                alive,
+                None if reward_sums is None else _ungroup(reward_sums, order),
+                None if termination is None else _ungroup(termination, order),
+                chunk_discount(discount, start, min(self.plan_range, horizon - start)),
+            )
         final_states = particles.reshape(batch, self.n_particles, self.obs_dim)
         returns = None if total_reward is None else total_reward.reshape(batch, self.n_particles)
         return Rollout(final_states, returns, None if alive is None else alive.reshape(batch, self.n_particles))

@@ -181,21 +181,8 @@ class MPCAlgorithm(BaseAlgorithm):
             raise ValueError(f"terminal_value must be None or one of {list(TERMINAL_VALUES)}, got {terminal_value!r}")
         if terminal_value is None and value_kwargs:
             raise ValueError(f"value_kwargs={value_kwargs!r} is given but terminal_value is None")
-        if terminal_value is not None and not self.predictor_class.learns:
-            raise ValueError(
-                f"terminal_value={terminal_value!r} needs a learned predictor (the value is a function of observations, "
-                f"the simulator plans in physics states); got predictor={predictor!r}"
-            )
         check_float("value_updates_per_step", value_updates_per_step)
         check_int("value_learning_starts", value_learning_starts, minimum=0)
-        if n_actor_plans is not None:
-            check_int("n_actor_plans", n_actor_plans, minimum=0)
-        check_float("actor_regularization", actor_regularization)
-        if (n_actor_plans or actor_regularization) and terminal_value not in ("sac", "td3"):
-            raise ValueError(
-                f"n_actor_plans={n_actor_plans} and actor_regularization={actor_regularization} need an actor: "
-                f"terminal_value='sac' or 'td3' (got {terminal_value!r})"
-            )
         if env is not None:
             env = self.predictor_class.prepare_env(_make_env(env))
             _check_env(env, buffer_size)
@@ -360,8 +347,10 @@ class MPCAlgorithm(BaseAlgorithm):
         predictor_kwargs = {**self._predictor_kwargs(), **self.predictor_env_kwargs}
         predictor_kwargs.update(policy_kwargs.pop("predictor_kwargs", {}))
         planner_kwargs = {**self._planner_kwargs(), **policy_kwargs.pop("planner_kwargs", {})}
-        # the value learner first: the policy builds (and saves) the value it plans with from the learner's spec
+        # the value learner first: the policy builds (and saves) the value it plans with from the learner's spec; the
+        # policy checks the actor's settings (they need a value with an actor)
         self.value_learner: ValueLearner | None = None
+        has_actor = False
         if self.terminal_value is not None:
             self.value_learner = make_value_learner(
                 self.terminal_value,
@@ -372,14 +361,16 @@ class MPCAlgorithm(BaseAlgorithm):
                 self.value_kwargs,
             )
             value_class, value_class_kwargs = self.value_learner.value_function_spec()
-            n_actor_plans = self.n_actor_plans if self.n_actor_plans is not None else int(value_class.has_actor)
+            has_actor = value_class.has_actor
             policy_kwargs.update(
                 value_function_class=value_class,
                 value_function_kwargs=value_class_kwargs,
                 discount=self.value_learner.gamma,
-                n_actor_plans=n_actor_plans,
-                actor_regularization=self.actor_regularization,
             )
+        policy_kwargs.update(
+            n_actor_plans=self.n_actor_plans if self.n_actor_plans is not None else int(has_actor),
+            actor_regularization=self.actor_regularization,
+        )
         self.policy = self.policy_class(
             self.observation_space,
             self.action_space,

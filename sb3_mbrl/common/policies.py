@@ -163,8 +163,8 @@ class MPCPolicy(BasePolicy):
         if value_function_class is not None:
             if not self.predictor.learns:
                 raise ValueError(
-                    f"a terminal value needs a learned predictor, whose states are observations; "
-                    f"{self.predictor_class.__name__} rolls out {type(self.predictor).__name__} states"
+                    f"a terminal value (terminal_value) needs a learned predictor, whose states are observations; "
+                    f"predictor={self.predictor_class.__name__} plans in states of its own (the simulator: physics)"
                 )
             self.value_function = value_function_class(**self.value_function_kwargs)
         has_actor = self.value_function is not None and self.value_function.has_actor
@@ -297,10 +297,15 @@ class MPCPolicy(BasePolicy):
             warm_start = self.planner.shift(warm_start, generator)
         actor_actions = extra_plans = None
         if self.uses_value and self.value_function.has_actor:
-            if self.actor_regularization:
-                actor_actions = self.value_function.actions(self.predictor.planning_states(observations))
             if self.n_actor_plans:
                 extra_plans = self.actor_plans(observations, generator)
+            if self.actor_regularization:
+                # the first actor plan starts with the actor's action at s_t
+                actor_actions = (
+                    extra_plans[:, 0, 0]
+                    if extra_plans is not None
+                    else self.value_function.actions(self.predictor.planning_states(observations))
+                )
         return self.planner.optimize(
             lambda plans: self.score(observations, plans, generator, actor_actions),
             observations.shape[0],

@@ -45,6 +45,31 @@ class Rollout(NamedTuple):
     alive: th.Tensor | None = None
 
 
+def add_chunk(
+    total_reward: th.Tensor | None,
+    alive: th.Tensor | None,
+    reward_sums: th.Tensor | None,
+    termination: th.Tensor | None,
+    weight: float = 1.0,
+) -> tuple[th.Tensor | None, th.Tensor | None]:
+    """
+    One chunk of F_H into a rollout's running return and survival: the chunk's reward sum counts times the
+    probability of being alive at its start and times ``weight`` (``chunk_discount``); its termination probability
+    lowers the survival of what follows.
+
+    :return: the return and the probability of being alive after the chunk (None where nothing was predicted)
+    """
+    if reward_sums is not None:
+        if alive is not None:
+            reward_sums = alive * reward_sums
+        if weight != 1.0:
+            reward_sums = reward_sums * weight
+        total_reward = reward_sums if total_reward is None else total_reward + reward_sums
+    if termination is not None:
+        alive = 1.0 - termination if alive is None else alive * (1.0 - termination)
+    return total_reward, alive
+
+
 def chunk_discount(discount: float, start: int, n_steps: int) -> float:
     """
     The weight of the reward sum of a chunk of ``n_steps`` steps starting ``start`` steps into a plan:
@@ -405,14 +430,8 @@ class PlanConditionalPredictor(Predictor):
         horizon = plans.shape[1]
         for start in range(0, horizon, self.plan_range):
             states, reward_sums, termination = self(states, plans[:, start : start + self.plan_range], network=network)
-            if reward_sums is not None:
-                if alive is not None:
-                    reward_sums = alive * reward_sums
-                if discount != 1.0:
-                    reward_sums = reward_sums * chunk_discount(discount, start, min(self.plan_range, horizon - start))
-                total_reward = reward_sums if total_reward is None else total_reward + reward_sums
-            if termination is not None:
-                alive = 1.0 - termination if alive is None else alive * (1.0 - termination)
+            weight = chunk_discount(discount, start, min(self.plan_range, horizon - start))
+            total_reward, alive = add_chunk(total_reward, alive, reward_sums, termination, weight)
         return Rollout(
             states[:, None],
             None if total_reward is None else total_reward[:, None],

@@ -139,9 +139,6 @@ class DatasetReplayBuffer:
         self.buffer, self.device = buffer, th.device(device)
         self.rng = np.random.default_rng(seed)
 
-    def size(self) -> int:
-        return self.buffer.n_windows(1)
-
     def sample(self, batch_size: int, env: Any = None) -> ReplayBufferSamples:
         windows = self.buffer.sample_windows(batch_size, 1, [1], self.rng)
 
