@@ -24,6 +24,11 @@ Every run's zoo process gets ``--num-threads`` = ``--cpus-per-task`` (default 1)
 ``--n-timesteps``; an unfinished one (failed, killed) is started again. ``--report`` trains nothing and draws the
 finished runs under ``-f`` as they are (seeds and budgets run as separate processes, an algo measured at a smaller
 budget).
+
+Every finished run's small results (its evaluations as ``evaluations.csv``, the training episodes' ``monitor.csv``
+files, ``wall_clock.json``) are kept in ``--out``/runs/<entry>_seed<k>/, a few KB each, to be committed beside
+``compare.md``: a later clone without the ``-f`` folder reuses them (a study that takes several sessions trains only
+what is missing) and ``--report`` draws them.
 """
 
 import argparse
@@ -100,11 +105,56 @@ def finished(folder: Path, env_id: str) -> bool:
     return (folder / f"{env_id}.zip").exists() and (folder / "wall_clock.json").exists()
 
 
-def reused(args: argparse.Namespace, entry: Entry, seed: int) -> Path | None:
-    """The folder of a finished run of (entry, seed) at ``--n-timesteps``, else None (a clear error for another
-    budget)."""
+def results_dir(out: Path, label: str, seed: int) -> Path:
+    """Where the small results of (entry, seed) are kept, beside ``compare.md``."""
+    return out / "runs" / f"{label}_seed{seed}"
+
+
+def kept(folder: Path) -> bool:
+    """Whether ``folder`` holds the kept results of a finished run (see ``keep_results``)."""
+    return (folder / "evaluations.csv").exists() and (folder / "wall_clock.json").exists()
+
+
+def keep_results(folder: Path, target: Path) -> None:
+    """
+    Copy the small results of the finished run in ``folder`` to ``target``: the zoo's evaluations as
+    ``evaluations.csv`` (columns ``timesteps``, ``return_<i>``, ``length_<i>`` for the i-th eval episode), its
+    ``*monitor.csv`` files and ``wall_clock.json``. Written to a temporary folder renamed into place, so that an
+    interrupted copy leaves the last good one.
+    """
+    evaluations = np.load(folder / "evaluations.npz")
+    results, lengths = evaluations["results"], evaluations["ep_lengths"]
+    header = ["timesteps"] + [f"return_{i}" for i in range(results.shape[1])]
+    header += [f"length_{i}" for i in range(lengths.shape[1])]
+    lines = [",".join(header)]
+    for step, returns, episode_lengths in zip(evaluations["timesteps"], results, lengths):
+        lines.append(",".join([str(int(step)), *map(repr, map(float, returns)), *map(str, map(int, episode_lengths))]))
+    temporary = target.with_name(f".{target.name}.tmp")
+    shutil.rmtree(temporary, ignore_errors=True)
+    temporary.mkdir(parents=True)
+    (temporary / "evaluations.csv").write_text("\n".join(lines) + "\n")
+    for monitor in sorted(folder.glob("*monitor.csv")):
+        shutil.copyfile(monitor, temporary / monitor.name)
+    shutil.copyfile(folder / "wall_clock.json", temporary / "wall_clock.json")
+    shutil.rmtree(target, ignore_errors=True)
+    temporary.rename(target)
+
+
+def finished_folder(args: argparse.Namespace, entry: Entry, seed: int) -> Path | None:
+    """The finished run of (entry, seed): its zoo folder under ``-f``, else its kept results in ``--out``, else
+    None."""
     folder = run_dir(args.log_folder, entry.label, args.env, seed, entry.algo)
-    if not finished(folder, args.env):
+    if finished(folder, args.env):
+        return folder
+    results = results_dir(args.out, entry.label, seed)
+    return results if kept(results) else None
+
+
+def reused(args: argparse.Namespace, entry: Entry, seed: int) -> Path | None:
+    """The folder of a finished run of (entry, seed) at ``--n-timesteps`` (see ``finished_folder``), else None (a
+    clear error for another budget)."""
+    folder = finished_folder(args, entry, seed)
+    if folder is None:
         return None
     budget = json.loads((folder / "wall_clock.json").read_text()).get("n_timesteps", args.n_timesteps)
     if budget != args.n_timesteps:
@@ -168,13 +218,21 @@ class Run:
 
 
 def load_run(folder: Path) -> Run:
-    """The zoo's ``evaluations.npz`` and ``*.monitor.csv`` (read with SB3's readers, as ``rl_zoo3.plots`` does)."""
-    evaluations = np.load(folder / "evaluations.npz")
+    """The zoo's ``evaluations.npz`` (or its kept ``evaluations.csv``) and ``*.monitor.csv`` (read with SB3's
+    readers, as ``rl_zoo3.plots`` does)."""
+    if (folder / "evaluations.npz").exists():
+        evaluations = np.load(folder / "evaluations.npz")
+        eval_steps, eval_returns = evaluations["timesteps"], evaluations["results"].mean(axis=1)
+    else:
+        table = np.genfromtxt(folder / "evaluations.csv", delimiter=",", names=True, ndmin=1)
+        return_columns = [name for name in table.dtype.names if name.startswith("return_")]
+        eval_steps = table["timesteps"].astype(np.int64)
+        eval_returns = np.stack([table[name] for name in return_columns], axis=1).mean(axis=1)
     monitor = load_results(str(folder))
     hours, _ = ts2xy(monitor, X_WALLTIME)
     return Run(
-        eval_steps=evaluations["timesteps"],
-        eval_returns=evaluations["results"].mean(axis=1),
+        eval_steps=eval_steps,
+        eval_returns=eval_returns,
         wall_s=json.loads((folder / "wall_clock.json").read_text())["wall_s"],
         train_minutes=np.asarray(hours) * 60,
         train_returns=monitor["r"].to_numpy(),
@@ -325,17 +383,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     failed = None
     if args.report:
-        folders = {
-            entry.label: [run_dir(args.log_folder, entry.label, args.env, seed, entry.algo) for seed in seeds]
-            for entry in args.entries
-        }
-        runs = {
-            algo: [load_run(folder) for folder in algo_folders if finished(folder, args.env)]
-            for algo, algo_folders in folders.items()
-        }
-        runs = {algo: algo_runs for algo, algo_runs in runs.items() if algo_runs}
-        if not runs:
-            raise SystemExit(f"--report: no finished run of {args.algos} under {args.log_folder}")
+        folders = {(entry.label, seed): finished_folder(args, entry, seed) for entry in args.entries for seed in seeds}
+        if not any(folders.values()):
+            raise SystemExit(f"--report: no finished run of {args.algos} under {args.log_folder} or {args.out}/runs")
     else:
         folders = {(entry.label, seed): reused(args, entry, seed) for entry in args.entries for seed in seeds}
         todo = [(entry, seed) for entry in args.entries for seed in seeds if folders[(entry.label, seed)] is None]
@@ -346,13 +396,16 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 folders[(entry.label, seed)] = folder
         except TasksFailed as error:  # the finished runs are still drawn
             failed = error
-        runs = {
-            entry.label: [load_run(folders[(entry.label, seed)]) for seed in seeds if folders[(entry.label, seed)]]
-            for entry in args.entries
-        }
-        runs = {label: label_runs for label, label_runs in runs.items() if label_runs}
-        if failed is not None and not runs:
+        if failed is not None and not any(folders.values()):
             raise SystemExit(str(failed))
+    for (label, seed), folder in folders.items():
+        if folder is not None and not kept(folder):  # a zoo folder: its small results are kept in --out
+            keep_results(folder, results_dir(args.out, label, seed))
+    runs = {
+        entry.label: [load_run(folders[(entry.label, seed)]) for seed in seeds if folders[(entry.label, seed)]]
+        for entry in args.entries
+    }
+    runs = {label: label_runs for label, label_runs in runs.items() if label_runs}
     args.out.mkdir(parents=True, exist_ok=True)
     rows = summarize(runs)
     write_markdown(rows, args.out / "compare.md", args)

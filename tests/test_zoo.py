@@ -1,5 +1,6 @@
 """The rl-zoo3 harness: sb3_mbrl.train / enjoy are the zoo's own commands with PCPMPC registered."""
 
+import shutil
 import subprocess
 import sys
 
@@ -262,6 +263,15 @@ def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
     # --report draws the finished runs whatever the asked budget, and skips seeds that never ran
     reported = compare.main([*longer, "--report", "--seeds", "2", "--first-seed", "0"])
     assert [(row["algo"], row["seeds"]) for row in reported] == [("pcpmpc", 1), ("acp", 1), ("pets", 1), ("ppo", 1)]
+    # the small results kept in --out/runs stand in for a -f folder that is gone: reused and drawn the same
+    kept = tmp_path / "out" / "runs" / "acp_seed1"
+    assert {"evaluations.csv", "wall_clock.json"} <= {path.name for path in kept.iterdir()}
+    assert list(kept.glob("*monitor.csv"))
+    shutil.rmtree(tmp_path / "logs")
+    capsys.readouterr()
+    assert compare.main(argv) == rows
+    assert capsys.readouterr().out.count("reusing") == 4
+    assert compare.main([*argv, "--report"]) == rows
 
 
 def test_compare_entries_are_algos_shipped_variants_or_labelled_files(tmp_path):
