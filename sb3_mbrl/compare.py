@@ -196,7 +196,11 @@ def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
         log_folder.mkdir(parents=True)
     with log.open("w") if log is not None else contextlib.nullcontext() as output:
         code = subprocess.run(
-            command, stdout=output, stderr=subprocess.STDOUT if output else None, preexec_fn=die_with_parent
+            command,
+            check=False,
+            stdout=output,
+            stderr=subprocess.STDOUT if output else None,
+            preexec_fn=die_with_parent,
         ).returncode
     if code != 0:
         where = f"its output in {log}:\n" + "\n".join(log.read_text().splitlines()[-15:]) if log else "its output above"
