@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--random-episodes", type=int, default=50)
-    parser.add_argument("--out", type=Path, default=Path("docs/defaults"))
+    parser.add_argument("--out", type=Path, default=Path("results/defaults"))
     parser.add_argument("--report", action="store_true", help="only write the CSV and PNG from finished cells")
     args = parser.parse_args(argv)
     th.set_num_threads(1)

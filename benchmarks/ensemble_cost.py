@@ -5,7 +5,7 @@ plans ``--steps`` consecutive timesteps for 4 envs in one batch after one warm-u
 step by step so that the machine's load falls on all alike. One torch thread. Prints and writes ms per planning
 call (all envs) and network applications per plan (ceil(H / R) per particle).
 
-    python benchmarks/ensemble_cost.py [--steps 5] [--out docs/ensemble/ensemble_cost.csv]
+    python benchmarks/ensemble_cost.py [--steps 5] [--out results/ensemble/ensemble_cost.csv]
 """
 
 import argparse
@@ -48,7 +48,7 @@ MODELS = [
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=5)
-    parser.add_argument("--out", type=Path, default=Path("docs/ensemble/ensemble_cost.csv"))
+    parser.add_argument("--out", type=Path, default=Path("results/ensemble/ensemble_cost.csv"))
     args = parser.parse_args()
     th.set_num_threads(1)
     models = [

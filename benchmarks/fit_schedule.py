@@ -24,7 +24,7 @@ METRICS = ("val_state_error", "val_horizon_return_error")
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_dataset_arguments(parser, epochs=30, out="docs/fit_schedule")
+    add_dataset_arguments(parser, epochs=30, out="results/fit_schedule")
     args = parse_dataset_arguments(parser)
     rows = []
     for label, config in args.configs:

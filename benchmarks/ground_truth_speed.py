@@ -7,7 +7,7 @@ Planning cost of ground-truth MPC (``PCPMPC(env, predictor="mujoco")``), measure
 2. Every Gymnasium MuJoCo v5 env at ``--table-horizon``: ms per action of the path the env takes (fast rollout, or
    the exact ``env.step`` replay for envs whose reward needs more than the state), and of the replay path for all.
 
-    python benchmarks/ground_truth_speed.py [--threads 2] [--out docs/ground_truth_speed.csv]
+    python benchmarks/ground_truth_speed.py [--threads 2] [--out results/ground_truth_speed.csv]
 """
 
 import argparse
@@ -59,7 +59,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
     parser.add_argument("--n-actions", type=int, default=5, help="planning calls timed per configuration")
     parser.add_argument("--table-horizon", type=int, default=20)
-    parser.add_argument("--out", default="docs/ground_truth_speed.csv")
+    parser.add_argument("--out", default="results/ground_truth_speed.csv")
     args = parser.parse_args()
     kwargs = dict(predictor="mujoco", n_candidates=50, n_elites=5, cem_iterations=3, seed=0)
     kwargs["policy_kwargs"] = {"predictor_kwargs": {"n_threads": args.threads}}

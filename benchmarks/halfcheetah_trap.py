@@ -5,7 +5,7 @@ Runs one ground-truth MPC episode per variant (seed 0) through the horizon sweep
 variants are skipped), then writes a CSV and a bar chart of return and of the largest root pitch |qpos[2]| the
 cheetah reached (above pi/2 it has turned over; about 2 pi per somersault).
 
-    python benchmarks/halfcheetah_trap.py [--episode-steps 200] [--threads 1] [--out docs/halfcheetah_trap]
+    python benchmarks/halfcheetah_trap.py [--episode-steps 200] [--threads 1] [--out results/halfcheetah_trap]
 """
 
 import argparse
@@ -34,7 +34,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episode-steps", type=int, default=200)
     parser.add_argument("--threads", type=int, default=None)
-    parser.add_argument("--out", type=Path, default=Path("docs/halfcheetah_trap"))
+    parser.add_argument("--out", type=Path, default=Path("results/halfcheetah_trap"))
     args = parser.parse_args()
     common = ["--env", "HalfCheetah-v5", "--episode-steps", str(args.episode_steps), "--out", str(args.out)]
     if args.threads:

@@ -182,7 +182,7 @@ def main() -> None:
     add_hyperparams_argument(parser)
     parser.add_argument("--tag", default="default", help="name of this configuration in the outputs")
     parser.add_argument("--work-dir", default="benchmarks/out", help="checkpoints and per-seed CSVs (not in git)")
-    parser.add_argument("--output-dir", default="docs", help="combined CSV and PNG")
+    parser.add_argument("--output-dir", default="results", help="combined CSV and PNG")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--progress-bar", action="store_true")

@@ -35,7 +35,7 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--work", type=Path, default=Path("logs/parallel_compare"))
-    parser.add_argument("--out", type=Path, default=Path("docs/parallel_compare"))
+    parser.add_argument("--out", type=Path, default=Path("results/parallel_compare"))
     parser.add_argument("--report", action="store_true", help="run nothing: the tables from the finished runs")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)

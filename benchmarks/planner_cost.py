@@ -3,7 +3,7 @@ Planning cost of each planner at each budget (model evaluations per step), measu
 ground-truth simulator (Swimmer-v5 H=100, HalfCheetah-v5 H=30) and the learned PCP (Swimmer's R=50, H=100 and
 HalfCheetah's R=5, H=20, untrained 3x256 nets, 4 envs planned in one batch).
 
-    python benchmarks/planner_cost.py [--budgets 150 600 1500] [--steps 3] [--out docs/planner_study/planner_cost.csv]
+    python benchmarks/planner_cost.py [--budgets 150 600 1500] [--steps 3] [--out results/planner_study/planner_cost.csv]
 
 Each (model, planner, budget) plans ``--steps`` consecutive timesteps with the warm start, after one warm-up step;
 the configurations take turns round by round so that the machine's load falls on all of them alike. One rollout
@@ -50,7 +50,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--budgets", type=int, nargs="+", default=[150, 600, 1500])
     parser.add_argument("--steps", type=int, default=3, help="timed planning steps per configuration")
-    parser.add_argument("--out", type=Path, default=Path("docs/planner_study/planner_cost.csv"))
+    parser.add_argument("--out", type=Path, default=Path("results/planner_study/planner_cost.csv"))
     args = parser.parse_args()
     th.set_num_threads(1)
     runs = []

@@ -11,7 +11,7 @@ Planning speed and fidelity by planning dtype and compilation, for the shipped c
   shapes) for the paper's ``fit_schedule="epochs"`` (10 passes over D per fit, one pass timed) and for
   ``"per_step"`` (0.5 gradient steps per new transition, a whole fit timed), fits every 4,000 env steps.
 
-    python benchmarks/planning_dtype.py [--threads 1] [--out-dir docs/planning_dtype]
+    python benchmarks/planning_dtype.py [--threads 1] [--out-dir results/planning_dtype]
 
 Writes ``planning.csv``, ``fidelity.csv``, ``fit_cost.csv`` and ``planning_dtype.png`` under ``--out-dir``.
 """
@@ -231,7 +231,7 @@ def main() -> None:
     parser.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     parser.add_argument("--fit-sizes", type=int, nargs="+", default=[50_000, 200_000, 1_000_000])
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out-dir", default="docs/planning_dtype")
+    parser.add_argument("--out-dir", default="results/planning_dtype")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     out = Path(args.out_dir)

@@ -3,7 +3,7 @@ Planning cost of the CEM planner with a PCP (R=50) and an ACP (R=1) at H=100, N=
 n_envs 1 and 8, with the default net and the paper's 9x1000 SELU net, next to the machine's matmul rate
 measured in the same run.
 
-    python benchmarks/planning_speed.py [--device cpu] [--out docs/planning_speed.csv]
+    python benchmarks/planning_speed.py [--device cpu] [--out results/planning_speed.csv]
 
 Prints, per configuration: ms per action (one planning call for all envs), model-evaluated plan-steps per
 second (n_envs * N * H * rounds / time), and the FLOP rate of the scoring alone as a fraction of the matmul rate.
@@ -41,7 +41,7 @@ def main() -> None:
     parser.add_argument("--obs-dim", type=int, default=8, help="Swimmer-v5: 8 observations, 2 actions")
     parser.add_argument("--act-dim", type=int, default=2)
     parser.add_argument("--horizon", type=int, default=100)
-    parser.add_argument("--out", default="docs/planning_speed.csv")
+    parser.add_argument("--out", default="results/planning_speed.csv")
     args = parser.parse_args()
     th.manual_seed(0)
     observation_space = spaces.Box(-10, 10, (args.obs_dim,))

@@ -28,7 +28,7 @@ def main() -> None:
     parser.add_argument("--fits", type=int, default=8, help="fits of n_epochs each")
     add_hyperparams_argument(parser)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="docs/predictor_accuracy.csv")
+    parser.add_argument("--out", default="results/predictor_accuracy.csv")
     args = parser.parse_args()
     hyperparams = parse_hyperparams(args.hyperparams)
 

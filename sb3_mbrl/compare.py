@@ -348,7 +348,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="the eval episodes are spread over these envs (default: one per episode; PCPMPC plans them in one batch)",
     )
     parser.add_argument("-f", "--log-folder", type=Path, default=Path("logs/compare"))
-    parser.add_argument("--out", type=Path, default=Path("docs/compare"), help="compare.png and compare.md go here")
+    parser.add_argument("--out", type=Path, default=Path("results/compare"), help="compare.png and compare.md go here")
     parser.add_argument(
         "--conf-dir", type=Path, default=None, help="<entry>.yml here replace the project's files (or a variant's)"
     )

@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--horizon", type=int, default=100, help="the planning horizon of every model")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--first-seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=None, help="default docs/accuracy_vs_reward/ENV")
+    parser.add_argument("--out", type=Path, default=None, help="default results/accuracy_vs_reward/ENV")
     args = parser.parse_args(argv)
     resources = resources_from(args, parser)
     try:
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         }
     except ValueError as error:
         parser.error(str(error))
-    args.out = args.out or Path("docs/accuracy_vs_reward") / args.env
+    args.out = args.out or Path("results/accuracy_vs_reward") / args.env
     args.out.mkdir(parents=True, exist_ok=True)
     dataset = dataset_for(args)
     rows = []

@@ -236,7 +236,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--cost-plans", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("-f", "--log-folder", type=Path, default=None, help="default: logs/prediction_accuracy/ENV")
-    parser.add_argument("--out", type=Path, default=None, help="default: docs/prediction_accuracy/ENV")
+    parser.add_argument("--out", type=Path, default=None, help="default: results/prediction_accuracy/ENV")
     args = parser.parse_args(argv)
     for name in (
         "max_steps",
@@ -257,7 +257,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         if MODEL_NAME.match(name) is None:
             parser.error(f"--models: {name!r} is not acp, rnn or pcpR (R an int, e.g. pcp50)")
     args.log_folder = args.log_folder or Path("logs/prediction_accuracy") / args.env
-    args.out = args.out or Path("docs/prediction_accuracy") / args.env
+    args.out = args.out or Path("results/prediction_accuracy") / args.env
     return args
 
 

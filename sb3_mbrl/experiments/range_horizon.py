@@ -47,13 +47,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--ranges", type=int, nargs="+", default=[1, 10, 25, 50])
     parser.add_argument("--horizons", type=int, nargs="+", default=[20, 60, 100, 150])
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=None, help="default docs/range_horizon/ENV")
+    parser.add_argument("--out", type=Path, default=None, help="default results/range_horizon/ENV")
     args = parser.parse_args(argv)
     resources = resources_from(args, parser)
     for name in ("ranges", "horizons"):
         if min(getattr(args, name)) < 1:
             parser.error(f"--{name} must all be >= 1, got {getattr(args, name)}")
-    args.out = args.out or Path("docs/range_horizon") / args.env
+    args.out = args.out or Path("results/range_horizon") / args.env
     args.out.mkdir(parents=True, exist_ok=True)
     dataset = dataset_for(args)
     # cheapest first: network applications per plan, ceil(H / R)
