@@ -34,5 +34,7 @@ setup(
         "tests": ["pytest>=7", "pytest-xdist"],
         # --jobs N / --ray-address of compare and the sweeps; optuna (for -optimize) comes with rl_zoo3
         "distributed": ["ray>=2.9"],
+        # the documentation site (docs/): python -m sphinx -W -b html docs docs/_build/html
+        "docs": ["sphinx>=7", "myst-parser>=2", "sphinx_rtd_theme>=2", "sphinx-copybutton"],
     },
 )

@@ -1,4 +1,4 @@
-# PCPMPC with a learned terminal value (README "Value-guided planning"): `--algo pcpmpc_value` is PCPMPC with these
+# PCPMPC with a learned terminal value (docs: guide/value_guided): `--algo pcpmpc_value` is PCPMPC with these
 # entries and its own -optimize search space. The plan's score is its H steps of predicted (discounted) reward plus
 # gamma^H min_i Q_i(s~_{t+H}, pi(s~_{t+H})) of Stable-Baselines3's TD3, trained on the real transitions of D; TD3's
 # actor proposes one plan among the candidates. gamma is the value learner's (value_kwargs).

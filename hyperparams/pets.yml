@@ -4,7 +4,7 @@
 # noise_beta 0.25, 150 plans scored per step; elsewhere the paper's CEM, N=50, K=5, 3 rounds) instead of Chua et al.'s
 # CEM with 2,500 plans per step (pets-paper.yml); 4 envs, a fit of 5 epochs of 256 transitions per
 # 4 episodes, as PCPMPC. Planning still costs H=30 model applications per plan, against H / R = 4 for PCPMPC's
-# ensemble on HalfCheetah (README "PETS and the ensemble PCP").
+# ensemble on HalfCheetah (docs: results/ensemble).
 
 default: &cpu
   policy: 'MlpPolicy'

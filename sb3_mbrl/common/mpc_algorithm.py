@@ -295,8 +295,8 @@ class MPCAlgorithm(BaseAlgorithm):
         at the t of a truncated one whose return-to-go is exact to 1% (``value_tail_steps``). None without a trained
         value or such states.
 
-        :return: ``value_bias`` mean(V - G), ``value_abs_error`` mean |V - G|, ``value_relative_error``
-            mean |V - G| / mean |G|, ``value_return`` mean G
+        :return: ``value_bias`` mean(V - G), ``value_abs_error`` mean ``|V - G|``, ``value_relative_error``
+            mean ``|V - G|`` / mean ``|G|``, ``value_return`` mean G
         """
         value_function = self.policy.value_function
         if value_function is None or not value_function.ready:

@@ -56,7 +56,7 @@ class PETS(MPCAlgorithm):
         multiplies it fast: AMX / AVX-512 BF16 CPUs, CUDA; else float32): the dtype of the network's planning copy,
         made once per fit (training, normalisation, state updates and returns stay float32)
     :param compile_planning: compile the planning network (``torch.compile``, 2-35 s once per process)
-    :param terminal_value: a learned value of the plans' final states (README "Value-guided planning"): None (the
+    :param terminal_value: a learned value of the plans' final states (docs: guide/value_guided): None (the
         paper's objective, H steps of reward), ``"sac"`` or ``"td3"`` (Stable-Baselines3's SAC / TD3 trained on D:
         Q(s, pi(s)) at s~_{t+H}, the actor's plan among the candidates), ``"td"`` (V(s) of the planner by n-step TD)
     :param value_kwargs: the value learner's settings (SAC's / TD3's constructor arguments: ``gamma``,

@@ -2,10 +2,10 @@
 # benchmarks/conf/pcpmpc_ensemble_mean`: the HalfCheetah-v5 entry of hyperparams/pcpmpc.yml (R=5, H=20, iCEM N=59,
 # noise_beta 0.25) with predictor 'pe_pcp': 5 Gaussian members on bootstrap resamples of D, 5 particles per plan
 # (one per member, TS-inf), each particle following its member's mean (sample=False: no draws from the Gaussians).
-# The best ensemble configuration of issue 11 (README, "The ensemble PCP, PETS and PPO on HalfCheetah-v5").
+# The best ensemble configuration (docs: results/ensemble).
 # It plans in bfloat16 with a compiled network (2.34x faster than float32 eager, bfloat16 eager 1.82x) and fits 0.5
 # gradient steps per new transition: 939.3 at 100k against float32 + epochs 990.1 (means of seeds 0, 1), 1.3-1.5x
-# faster end to end (README, "Planning speed").
+# faster end to end (docs: results/planning_speed).
 HalfCheetah-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 1e5
@@ -20,8 +20,7 @@ HalfCheetah-v5:
   fit_schedule: 'per_step'
   policy_kwargs: "dict(planner_kwargs=dict(noise_beta=0.25), predictor_kwargs=dict(ensemble_size=5, n_particles=5, propagation='ts_inf', sample=False))"
 
-# Swimmer-v5's entry of hyperparams/pcpmpc.yml (R=50, H=100, the paper's CEM) with the same ensemble (not run: see
-# the README, "Swimmer-v5 at 200k: not run")
+# Swimmer-v5's entry of hyperparams/pcpmpc.yml (R=50, H=100, the paper's CEM) with the same ensemble (not run: docs: results/ensemble)
 Swimmer-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 2e5
