@@ -76,8 +76,21 @@ def test_short_learn_lowers_validation_loss_and_logs(tmp_path):
         "rollout/ep_rew_mean",
         "rollout/planning_ms_per_step",
         "time/fps",
+        "time/planning_s",
+        "time/env_s",
+        "time/fit_s",
+        "train/dataset_mb",
     ]:
         assert progress[key].notna().all(), key
+    assert "time/value_s" not in progress  # no terminal value
+    # where the wall-clock went: cumulative, positive, together within the learn's elapsed time
+    parts = progress[["time/planning_s", "time/env_s", "time/fit_s"]]
+    assert (parts.diff().dropna() >= 0).all().all() and (parts.iloc[-1] > 0).all()
+    assert parts.iloc[-1].sum() <= progress["time/time_elapsed"].iloc[-1] + 1
+    # D's memory: at least its float32 states, actions and rewards
+    buffer = model.replay_buffer
+    floats = buffer.n_transitions * (buffer.obs_dim + buffer.act_dim + 1) + len(buffer) * buffer.obs_dim
+    assert buffer.nbytes >= 4 * floats and progress["train/dataset_mb"].iloc[-1] > 0
     assert list(tmp_path.glob("events.out.tfevents*"))
 
 

@@ -229,6 +229,7 @@ def trained(terminal_value: str, algorithm=PCPMPC, **kwargs) -> PCPMPC:
 def test_learned_value_is_trained_used_and_saved_with_everything_it_learned(terminal_value, tmp_path):
     model = trained(terminal_value)
     assert model.policy.uses_value and model._transitions_at_last_value_fit > 0
+    assert model._seconds["value"] > 0  # the value's training time, logged as time/value_s
     model.save(tmp_path / "model")
     loaded = PCPMPC.load(tmp_path / "model")
     observations = np.random.default_rng(0).normal(size=(5, 2)).astype(np.float32)

@@ -103,6 +103,12 @@ class TrajectoryBuffer:
         return sum(len(actions) for _, actions, _ in self.episodes)
 
     @property
+    def nbytes(self) -> int:
+        """Memory held by D: its episodes' arrays and the flat copies of its splits that sampling uses."""
+        episodes = sum(array.nbytes for episode in self.episodes for array in episode)
+        return episodes + sum(array.nbytes for split in self._flat_cache.values() for array in split)
+
+    @property
     def has_terminations(self) -> bool:
         """Whether D holds an episode that ended by termination."""
         return any(self.terminated)

@@ -231,6 +231,8 @@ class MPCAlgorithm(BaseAlgorithm):
         self.actor_regularization = actor_regularization
         # D's transitions ever added when the value was last trained (it trains on what came since)
         self._transitions_at_last_value_fit = 0
+        # wall-clock of the current learn() by part (planning, env steps, fits, the value's training): time/<part>_s
+        self._seconds = dict.fromkeys(("planning", "env", "fit", "value"), 0.0)
 
     @abstractmethod
     def _predictor_kwargs(self) -> dict[str, Any]:
@@ -257,15 +259,20 @@ class MPCAlgorithm(BaseAlgorithm):
         Between two collection phases: fit the predictor on D (``fit_predictor``), train the terminal value
         (``train_value``) and log their errors.
         """
+        start = time.perf_counter()
         losses = self.fit_predictor()
+        self._seconds["fit"] += time.perf_counter() - start
         self.logger.record("train/loss", losses[-1])
         self.logger.record("train/epochs", len(losses))
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/dataset_transitions", self.replay_buffer.n_transitions)
+        self.logger.record("train/dataset_mb", self.replay_buffer.nbytes / 1e6)
         for key, value in (self.validation_errors() or {}).items():
             self.logger.record(f"train/{key}", value)
         if self.value_learner is not None:
+            start = time.perf_counter()
             self.train_value()
+            self._seconds["value"] += time.perf_counter() - start
             for key, value in (self.value_errors() or {}).items():
                 self.logger.record(f"value/{key}", value)
 
@@ -426,6 +433,7 @@ class MPCAlgorithm(BaseAlgorithm):
         )
         if reset_num_timesteps or self._open_episodes is None:
             self._start_open_episodes()
+        self._seconds = dict.fromkeys(("planning", "env", "fit", "value"), 0.0)
         callback.on_training_start(locals(), globals())
         iteration = 0
         # D <- trajectories from the random policy
@@ -547,7 +555,9 @@ class MPCAlgorithm(BaseAlgorithm):
                 actions, self._plan_state = self.policy.plan(observations, self._plan_state, mask)
                 planning_seconds += time.perf_counter() - start
                 n_planned += 1
+            start = time.perf_counter()
             new_obs, rewards, dones, infos = self.env.step(self.policy.env_actions(actions))
+            self._seconds["env"] += time.perf_counter() - start
             self.num_timesteps += self.n_envs
             self._update_info_buffer(infos, dones)
             n_ended += self._record_step(actions.cpu().numpy(), new_obs, rewards, dones, infos)
@@ -556,6 +566,7 @@ class MPCAlgorithm(BaseAlgorithm):
             if not callback.on_step():
                 callback.on_rollout_end()
                 return False
+        self._seconds["planning"] += planning_seconds
         if n_planned:
             self.logger.record("rollout/planning_ms_per_step", 1000.0 * planning_seconds / n_planned)
             if self.compile_planning:
@@ -626,6 +637,9 @@ class MPCAlgorithm(BaseAlgorithm):
             # filled from info["is_success"] at episode ends (SB3's _update_info_buffer)
             self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
         self.logger.record("time/fps", fps)
+        for part, seconds in self._seconds.items():
+            if part != "value" or self.value_learner is not None:
+                self.logger.record(f"time/{part}_s", seconds)
         self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.dump(step=self.num_timesteps)
@@ -635,6 +649,7 @@ class MPCAlgorithm(BaseAlgorithm):
         excluded = [
             "replay_buffer",
             "_rng",
+            "_seconds",
             "_random_policy_generator",
             "_plan_state",
             "_open_episodes",
