@@ -12,7 +12,12 @@ from stable_baselines3.common.monitor import Monitor
 
 from sb3_mbrl import PCPMPC
 from sb3_mbrl.common.evaluation import UniformRandomPolicy
-from sb3_mbrl.common.simulator import MujocoSimulator, PhysicsStateObservation, get_physics_state
+from sb3_mbrl.common.simulator import (
+    MujocoSimulator,
+    PhysicsStateObservation,
+    SimulationStability,
+    get_physics_state,
+)
 from sb3_mbrl.experiments import horizon_sweep
 
 GT_TINY = dict(
@@ -197,3 +202,30 @@ def test_flip_penalty_counts_the_steps_turned_over():
         MujocoSimulator("Swimmer-v5", n_threads=1, flip_penalty=1.0)
     for sim in (simulator, penalised):
         sim.close()
+
+
+def test_simulation_stability_flags_the_step_that_breaks_the_simulator():
+    env = SimulationStability(gym.make("HalfCheetah-v5"))
+    env.reset(seed=0)
+    assert not env.step(env.action_space.sample())[4]["simulation_unstable"]
+    env.unwrapped.data.qvel[:] = 1e12  # MuJoCo warns (bad qvel) and resets the simulation during the next step
+    assert env.step(env.action_space.sample())[4]["simulation_unstable"]
+    assert not env.step(env.action_space.sample())[4]["simulation_unstable"]  # the reset simulation runs on
+    env.reset(seed=1)
+    assert not env.step(env.action_space.sample())[4]["simulation_unstable"]
+
+
+def test_sweep_leaves_out_cells_whose_simulation_went_unstable(tmp_path):
+    argv = ["--env", "Swimmer-v5", "--horizons", "4", "--episode-steps", "3", "--threads", "1", "--out", str(tmp_path)]
+    (cell,) = horizon_sweep.main(argv)
+    assert cell["unstable_step"] is None and cell["stable_return"] == cell["return"]
+    # a cell that broke the simulator at step 2 (as iCEM at 4x the budget did on HalfCheetah): marked, left out
+    broken = {**cell, "horizon": 5, "return": 2.9e6, "unstable_step": 2, "stable_return": 1.5}
+    summary = horizon_sweep.summarize([cell, broken])["Swimmer-v5"]
+    assert [list(by_h) for by_h in summary.values()] == [[4]]
+    horizon_sweep.write_csv([cell, broken], tmp_path / "both.csv")
+    rows = (tmp_path / "both.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    assert [row.split(",")[header.index("unstable_step")] for row in rows[1:]] == ["", "2"]
+    horizon_sweep.plot([cell, broken], tmp_path / "both.png", "title")
+    assert (tmp_path / "both.png").exists()

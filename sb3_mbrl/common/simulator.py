@@ -99,6 +99,37 @@ PITCH_ROOT_ENVS = ("HalfCheetahEnv", "HopperEnv", "Walker2dEnv")
 ROOT_PITCH_QPOS = 2
 
 
+# MuJoCo's warnings for a NaN, Inf or huge qpos / qvel / qacc: it then resets the simulation to its initial state
+UNSTABLE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
+
+
+def unstable_warnings(data: mujoco.MjData) -> int:
+    """How many times MuJoCo found the simulation of ``data`` unstable since its last reset."""
+    return sum(int(data.warning[warning].number) for warning in UNSTABLE_WARNINGS)
+
+
+class SimulationStability(gym.Wrapper):
+    """
+    Adds ``info["simulation_unstable"]`` to every step: whether MuJoCo found the simulation unstable during it (a
+    NaN, Inf or huge qpos, qvel or qacc, after which it resets the simulation, so that the step's reward, and a
+    return that counts it, mean nothing; the paper's Appendix A: "CEM is able to break the simulation").
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._data = mujoco_env(env).data
+
+    def step(self, action):
+        before = unstable_warnings(self._data)
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        info["simulation_unstable"] = unstable_warnings(self._data) > before
+        return observation, reward, terminated, truncated, info
+
+
 def _forward_minus_control(env, qpos_before, qpos_after, actions) -> np.ndarray:
     # forward_reward_weight * dx/dt - ctrl_cost_weight * |a|^2, as Swimmer/HalfCheetah/Hopper/Walker2d-v5 step()
     x_velocity = (qpos_after[..., 0] - qpos_before[..., 0]) / env.dt

@@ -36,7 +36,7 @@ from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.mpc_algorithm import PLANNER_ARGUMENTS
 from sb3_mbrl.common.planners import PLANNERS, resolve_planner
 from sb3_mbrl.common.reference import PAPER_HORIZON_RETURNS, PAPER_PLANNER_CEILINGS, env_family
-from sb3_mbrl.common.simulator import PhysicsStateObservation
+from sb3_mbrl.common.simulator import PhysicsStateObservation, SimulationStability
 
 CSV_FIELDS = [
     "env",
@@ -58,6 +58,8 @@ CSV_FIELDS = [
     "steps",
     "terminated",
     "max_abs_root_angle",
+    "unstable_step",
+    "stable_return",
     "planning_ms_per_step",
     "wall_s",
 ]
@@ -151,10 +153,13 @@ def candidates_for_budget(config: dict[str, Any], budget: int) -> int:
 
 def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None = None) -> dict[str, Any]:
     """
-    One episode of ground-truth MPC; returns the config with its return, length, planning cost and the largest
-    |qpos[2]| it reached (the root's pitch on HalfCheetah, Hopper, Walker2d: above pi/2 the body has flipped over).
+    One episode of ground-truth MPC; returns the config with its return, length, planning cost, the largest
+    |qpos[2]| it reached (the root's pitch on HalfCheetah, Hopper, Walker2d: above pi/2 the body has flipped over),
+    and ``unstable_step``: the first step at which the executed simulation went unstable (None: never), after which
+    the return means nothing; ``stable_return`` is the return of the steps before it.
     """
-    env = PhysicsStateObservation(gym.make(config["env"], max_episode_steps=config["episode_steps"]))
+    env = gym.make(config["env"], max_episode_steps=config["episode_steps"])
+    env = PhysicsStateObservation(SimulationStability(env))
     model = PCPMPC(
         env,
         predictor="mujoco",
@@ -174,6 +179,7 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
     observation = vec_env.reset()
     state, episode_start = None, np.ones(1, dtype=bool)
     episode_return, steps, planning_seconds, done, info = 0.0, 0, 0.0, False, {}
+    unstable_step, stable_return = None, None
     root_angle_index = -model.policy.predictor.simulator.state_size + 3  # physics state: time, then qpos
     max_abs_root_angle = abs(float(observation[0, root_angle_index]))
     start = time.perf_counter()
@@ -182,6 +188,8 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
         action, state = model.predict(observation, state if config["warm_start"] else None, episode_start)
         planning_seconds += time.perf_counter() - tic
         observation, reward, dones, infos = vec_env.step(action)
+        if unstable_step is None and infos[0]["simulation_unstable"]:
+            unstable_step, stable_return = steps, episode_return
         episode_return += float(reward[0])
         steps += 1
         done, info, episode_start = bool(dones[0]), infos[0], dones
@@ -198,6 +206,8 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
         "steps": steps,
         "terminated": not info.get("TimeLimit.truncated", False),
         "max_abs_root_angle": max_abs_root_angle,
+        "unstable_step": unstable_step,
+        "stable_return": episode_return if unstable_step is None else stable_return,
         "planning_ms_per_step": 1000.0 * planning_seconds / steps,
         "wall_s": time.perf_counter() - start,
     }
@@ -210,6 +220,9 @@ CELL_DEFAULTS = {
     "planner": "cem",
     "planner_settings": {},
     "flip_penalty": 0.0,
+    # cells written before the stability check: not checked ("unknown")
+    "unstable_step": "unknown",
+    "stable_return": None,
 }
 
 
@@ -227,6 +240,8 @@ def write_csv(cells: list[dict[str, Any]], path: Path) -> None:
     )
 
     def text(value: Any) -> str:
+        if value is None:
+            return ""
         if isinstance(value, dict):  # the planner's settings, in one CSV field
             return " ".join(f"{key}={item}" for key, item in value.items())
         return str(value)
@@ -234,6 +249,11 @@ def write_csv(cells: list[dict[str, Any]], path: Path) -> None:
     lines = [",".join(CSV_FIELDS)]
     lines += [",".join(text(row[field]) for field in CSV_FIELDS) for row in rows]
     write_atomic(path, "\n".join(lines) + "\n")
+
+
+def unstable(cell: dict[str, Any]) -> bool:
+    """Whether the cell's executed simulation went unstable (cells from before the check count as stable)."""
+    return cell["unstable_step"] not in (None, "unknown")
 
 
 def series_label(cell: dict[str, Any], by: str) -> str:
@@ -245,10 +265,13 @@ def series_label(cell: dict[str, Any], by: str) -> str:
 def summarize(
     cells: list[dict[str, Any]], by: str = "horizon"
 ) -> dict[str, dict[str, dict[int, tuple[float, float, float]]]]:
-    """env -> line (planner and budget, or planner and H) -> horizon (or budget) -> (mean, min, max) over seeds."""
+    """env -> line (planner and budget, or planner and H) -> horizon (or budget) -> (mean, min, max) over seeds; a
+    cell whose executed simulation went unstable is left out (its return means nothing)."""
     x_field = "horizon" if by == "horizon" else "evaluations_per_step"
     table: dict[str, dict[str, dict[int, list[float]]]] = {}
     for cell in cells:
+        if unstable(cell):
+            continue
         line = table.setdefault(cell["env"], {}).setdefault(series_label(cell, by), {})
         line.setdefault(cell[x_field], []).append(cell["return"])
     return {
@@ -286,6 +309,16 @@ def plot(cells: list[dict[str, Any]], path: Path, title: str, by: str = "horizon
         paper = PAPER_HORIZON_RETURNS.get(env_family(env))
         if by == "horizon" and paper and full_episodes:  # the paper's returns are over 1000 steps
             ax.plot(list(paper), list(paper.values()), "s--", color="gray", label="paper Fig. 4 (CEM, 150 evals/step)")
+        x_field = "horizon" if by == "horizon" else "evaluations_per_step"
+        broken = [cell for cell in cells if cell["env"] == env and unstable(cell)]
+        if broken:  # at the return of their steps before the simulation broke
+            ax.plot(
+                [cell[x_field] for cell in broken],
+                [cell["stable_return"] for cell in broken],
+                "x",
+                color="red",
+                label="simulation unstable (left out; return before it)",
+            )
         for name, value in PAPER_PLANNER_CEILINGS.get(env_family(env), {}).items() if full_episodes else ():
             ax.axhline(value, color="gray", linestyle=":", label=name)
         ax.set(title=env, ylabel="episode return")
