@@ -83,7 +83,9 @@ def test_compare_on_local_ray_trains_the_runs_of_one_job_and_loses_only_a_failed
     assert "| pcpmpc | 1 |" in (tmp_path / "out" / "compare.md").read_text()  # the finished runs are drawn
     bad = compare.run_dir(tmp_path / "ray", "bad", "Swimmer-v5", 0, algo="pcpmpc")
     assert "n_candidates" in (bad.parents[1] / "train.log").read_text() and not compare.finished(bad, "Swimmer-v5")
-    compare.main([*argv, "-f", str(tmp_path / "one"), "--jobs", "1", "--algos", "pcpmpc", "ppo"])
+    # its own --out too: the runs kept in the first --out would be reused
+    one = ["-f", str(tmp_path / "one"), "--out", str(tmp_path / "out_one"), "--jobs", "1"]
+    compare.main([*argv, *one, "--algos", "pcpmpc", "ppo"])
     for algo in ("pcpmpc", "ppo"):  # the same runs either way
         one, on_ray_run = (
             np.load(compare.run_dir(tmp_path / folder, algo, "Swimmer-v5", 0) / "evaluations.npz")
