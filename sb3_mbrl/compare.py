@@ -263,7 +263,7 @@ def summarize(runs: dict[str, list[Run]]) -> list[dict]:
 
 def write_markdown(rows: list[dict], path: Path, args: argparse.Namespace) -> None:
     lines = [
-        f"# {args.env}: {', '.join(args.algos)} side by side",
+        f"# {args.env}: {', '.join(entry.label for entry in args.entries)} side by side",
         "",
         (
             (
