@@ -91,6 +91,32 @@ def test_prediction_accuracy_trains_every_model_equally_and_writes_errors_and_co
         prediction_accuracy.main([*argv, "--models", "pcp"])
 
 
+def test_prediction_accuracy_trains_each_model_until_its_held_out_loss_stops_improving(dataset_folder, tmp_path):
+    argv = ["--env", "Swimmer-v5", "--models", "acp", "rnn", "pcp5", "--gradient-steps", "20", "--batch-size", "16"]
+    argv += ["--max-steps", "20", "--bptt-steps", "20", "--eval-windows", "16", "--cost-plans", "64"]
+    argv += ["--net-arch", "16", "-f", str(dataset_folder), "--out", str(tmp_path)]
+    argv += ["--patience", "2", "--eval-every", "10", "--max-gradient-steps", "300"]
+    summary = prediction_accuracy.main(argv)
+    args = prediction_accuracy.parse_args(argv)
+    dataset = PPODataset.load(dataset_folder / "dataset.pkl")
+    with open(tmp_path / "held_out_loss.csv") as file:
+        rows = list(csv.DictReader(file))
+    for name in ("acp", "rnn", "pcp5"):
+        history = [(int(row["step"]), float(row["held_out_loss"])) for row in rows if row["model"] == name]
+        steps, losses = zip(*history)
+        assert steps[0] == 20 and all(b - a == 10 for a, b in zip(steps, steps[1:]))  # from --gradient-steps on
+        # kept: the parameters of the best evaluation (an improvement of at least 1% over the one before)
+        best = summary[name]["gradient_steps"]
+        assert best in steps and losses[steps.index(best)] <= min(losses) / 0.99
+        # stopped after 2 evaluations without one, or at --max-gradient-steps
+        assert steps[-1] == 300 or steps[-1] - best == 20
+        predictor = prediction_accuracy.make_predictor(name, dataset.buffer.obs_dim, dataset.buffer.act_dim, args)
+        predictor.load_state_dict(th.load(dataset_folder / "models" / f"{name}.pt", weights_only=False)["state_dict"])
+        assert prediction_accuracy.held_out_loss(predictor, dataset, args) == pytest.approx(losses[steps.index(best)])
+    with pytest.raises(SystemExit):
+        prediction_accuracy.main([*argv, "--max-gradient-steps", "10"])
+
+
 def test_online_cells_record_errors_and_returns_per_fit_and_are_shared(dataset_folder, tmp_path, capsys):
     common = ["--env", "Swimmer-v5", "--n-timesteps", "12000", "--error-horizon", "50"]
     common += ["--dataset-folder", str(dataset_folder), "-f", str(tmp_path / "logs")]

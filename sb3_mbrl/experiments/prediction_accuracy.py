@@ -64,17 +64,48 @@ def label(name: str) -> str:
     return LABELS.get(name, f"PCP (R={name[3:]})")
 
 
+@th.no_grad()
+def held_out_loss(predictor: PlanConditionalPredictor, dataset: PPODataset, args: argparse.Namespace) -> float:
+    """The model's own training loss on a fixed sample of the validation episodes (8 batches, the same windows at
+    every call)."""
+    rng = np.random.default_rng(args.seed + 2)
+    batches = (predictor.sample_batch(dataset.buffer, args.batch_size, rng, validation=True) for _ in range(8))
+    return float(np.mean([float(predictor.loss(batch)) for batch in batches]))
+
+
 def train(predictor: PlanConditionalPredictor, dataset: PPODataset, args: argparse.Namespace, name: str) -> list[float]:
-    """``--gradient-steps`` AMSGrad steps of ``--batch-size`` on the training episodes; the loss every 100 steps."""
+    """
+    AMSGrad steps of ``--batch-size`` on the training episodes: ``--gradient-steps`` of them; with ``--patience P``,
+    then on until the held-out loss (``held_out_loss``, every ``--eval-every`` steps) has not improved by 1% for P
+    evaluations (at most ``--max-gradient-steps``), keeping the parameters of the best evaluation. Sets
+    ``predictor.gradient_steps`` (those of the kept parameters) and ``predictor.held_out_losses`` ((step, loss)).
+
+    :return: the training loss every 100 steps
+    """
     rng = np.random.default_rng(args.seed)
     predictor.fit_normalizers(dataset.buffer, rng)
     optimizer = th.optim.Adam(predictor.parameters(), lr=args.learning_rate, amsgrad=True)
-    losses, running = [], 0.0
-    for step in tqdm(range(1, args.gradient_steps + 1), desc=f"training {name}", mininterval=5):
+    losses, running, held_out = [], 0.0, []
+    last_step = args.gradient_steps if args.patience is None else args.max_gradient_steps
+    best, best_step, best_state, stale = np.inf, args.gradient_steps, None, 0
+    for step in tqdm(range(1, last_step + 1), desc=f"training {name}", mininterval=5):
         running += predictor.gradient_step(predictor.sample_batch(dataset.buffer, args.batch_size, rng), optimizer)
         if step % 100 == 0:
             losses.append(float(running) / 100)
             running = 0.0
+        # the RNN's curriculum ends within --gradient-steps: its held-out sequences have their full length from there
+        if args.patience is not None and step >= args.gradient_steps and step % args.eval_every == 0:
+            held_out.append((step, held_out_loss(predictor, dataset, args)))
+            if held_out[-1][1] < 0.99 * best:
+                best, best_step, stale = held_out[-1][1], step, 0
+                best_state = {key: value.clone() for key, value in predictor.state_dict().items()}
+            else:
+                stale += 1
+                if stale >= args.patience:
+                    break
+    if best_state is not None:
+        predictor.load_state_dict(best_state)
+    predictor.gradient_steps, predictor.held_out_losses = best_step, held_out
     return losses
 
 
@@ -87,16 +118,21 @@ def trained(name: str, dataset: PPODataset, args: argparse.Namespace) -> PlanCon
         key: getattr(args, key) for key in ("gradient_steps", "batch_size", "learning_rate", "net_arch", "seed")
     }
     settings.update(bptt_steps=args.bptt_steps, curriculum_fraction=args.curriculum_fraction)
+    if args.patience is not None:
+        settings.update(patience=args.patience, eval_every=args.eval_every, max_gradient_steps=args.max_gradient_steps)
     if path.exists():
         saved = th.load(path, weights_only=False)
         if saved["settings"] == settings:
             predictor.load_state_dict(saved["state_dict"])
             predictor.train_seconds, predictor.training_losses = saved["train_seconds"], saved["losses"]
+            predictor.gradient_steps = saved.get("gradient_steps", args.gradient_steps)
+            predictor.held_out_losses = saved.get("held_out_losses", [])
             return predictor.eval()
         print(f"{path} was trained with other settings ({saved['settings']}); training {name} again")
     start = time.perf_counter()
     losses = predictor.training_losses = train(predictor, dataset, args, name)
     record = dict(state_dict=predictor.state_dict(), settings=settings, losses=losses)
+    record.update(gradient_steps=predictor.gradient_steps, held_out_losses=predictor.held_out_losses)
     record["train_seconds"] = predictor.train_seconds = time.perf_counter() - start
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -189,7 +225,12 @@ def plot(
         xlabel="timesteps into the future",
         ylabel="state error (squared, units of std)",
         yscale="log",
-        title=f"same network, {args.gradient_steps} gradient steps of {args.batch_size}",
+        title=(
+            f"same network, {args.gradient_steps} gradient steps of {args.batch_size}"
+            if args.patience is None
+            else f"same network, batches of {args.batch_size}, each until its held-out loss stopped improving"
+            f" (patience {args.patience} x {args.eval_every} steps)"
+        ),
     )
     cost_axis.set(
         xticks=range(len(args.models)),
@@ -224,7 +265,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=0.75,
         help="the RNN's sequences grow from 1 to --bptt-steps over this fraction of the steps",
     )
-    parser.add_argument("--gradient-steps", type=int, default=4000, help="the same for every model")
+    parser.add_argument(
+        "--gradient-steps", type=int, default=4000, help="the same for every model (with --patience: the least)"
+    )
+    parser.add_argument(
+        "--patience",
+        type=int,
+        default=None,
+        help="train every model on until its held-out loss has not improved by 1%% for this many evaluations",
+    )
+    parser.add_argument("--eval-every", type=int, default=500, help="gradient steps between held-out evaluations")
+    parser.add_argument("--max-gradient-steps", type=int, default=100_000, help="with --patience: at most")
     parser.add_argument("--batch-size", type=int, default=128)
     parser.add_argument("--learning-rate", type=float, default=1e-3)
     parser.add_argument("--net-arch", type=int, nargs="+", default=[256, 256, 256], help="SELU layers, every model")
@@ -248,11 +299,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "episodes_per_checkpoint",
         "eval_windows",
         "cost_plans",
+        "eval_every",
+        "max_gradient_steps",
     ):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if not 0.0 <= args.curriculum_fraction <= 1.0:
         parser.error(f"--curriculum-fraction must be in [0, 1], got {args.curriculum_fraction}")
+    if args.patience is not None and args.patience < 1:
+        parser.error(f"--patience must be >= 1, got {args.patience}")
+    if args.max_gradient_steps < args.gradient_steps:
+        parser.error(
+            f"--max-gradient-steps ({args.max_gradient_steps}) must be >= --gradient-steps ({args.gradient_steps})"
+        )
     for name in args.models:
         if MODEL_NAME.match(name) is None:
             parser.error(f"--models: {name!r} is not acp, rnn or pcpR (R an int, e.g. pcp50)")
@@ -303,6 +362,7 @@ def main(argv: list[str] | None = None) -> dict:
                 "label": label(name),
                 **cost[name],
                 "train_s": predictors[name].train_seconds,
+                "gradient_steps": predictors[name].gradient_steps,
                 **{f"x_error_{k}": float(x_errors[k - 1]) for k in (1, 10, 50, 100, 200) if k <= args.max_steps},
                 **{f"state_error_{k}": float(state_errors[k - 1]) for k in (1, 50, 100, 200) if k <= args.max_steps},
             }
@@ -318,6 +378,13 @@ def main(argv: list[str] | None = None) -> dict:
     write_csv_atomic(args.out / "summary.csv", summary)
     if losses:
         write_csv_atomic(args.out / "training_loss.csv", losses)
+    held_out = [
+        {"model": name, "step": step, "held_out_loss": loss}
+        for name, predictor in predictors.items()
+        for step, loss in predictor.held_out_losses
+    ]
+    if held_out:
+        write_csv_atomic(args.out / "held_out_loss.csv", held_out)
     plot(rows, losses, cost, args.out / "prediction_accuracy.png", args, dataset)
     print(f"wrote {args.out}/errors.csv, summary.csv, training_loss.csv and prediction_accuracy.png")
     return {row["model"]: row for row in summary}
