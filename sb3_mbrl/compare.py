@@ -181,8 +181,8 @@ def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
     command += ["-n", str(args.n_timesteps), "-f", str(log_folder)]
     command += ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes)]
     command += ["--n-eval-envs", str(args.n_eval_envs), "--num-threads", str(resources.cpus_per_task)]
-    if algo in MPC_ALGOS:  # the dataset D, for studies of the models on it
-        command.append("--save-replay-buffer")
+    if algo in MPC_ALGOS:  # the dataset D, for studies of the models on it; TensorBoard for where the time went
+        command += ["--save-replay-buffer", "-tb", str(log_folder / "tb")]
     if args.conf_dir is not None and (args.conf_dir / f"{label}.yml").exists():
         command += ["-conf", str(args.conf_dir / f"{label}.yml")]
     elif entry.config is not None:
@@ -206,8 +206,28 @@ def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
         where = f"its output in {log}:\n" + "\n".join(log.read_text().splitlines()[-15:]) if log else "its output above"
         raise RuntimeError(f"{label} seed {seed}: the zoo exited with {code}, {where}")
     record = {"wall_s": time.perf_counter() - start, "n_timesteps": args.n_timesteps}
+    record["costs"] = read_costs(log_folder / "tb")
     write_atomic(folder / "wall_clock.json", json.dumps(record))  # marks it finished
     return folder
+
+
+# where an MPC run's wall-clock went (cumulative seconds) and D's memory, as its last TensorBoard values
+COST_KEYS = ("time/planning_s", "time/fit_s", "time/value_s", "time/env_s", "train/dataset_mb")
+
+
+def read_costs(tb_folder: Path) -> dict[str, float]:
+    """The last logged value of each of ``COST_KEYS`` in the TensorBoard events under ``tb_folder`` (empty when
+    there are none: the baselines log no such values)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    costs = {}
+    for events in sorted(tb_folder.rglob("events.out.tfevents.*")):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        for key in COST_KEYS:
+            if key in accumulator.Tags()["scalars"]:
+                costs[key] = float(accumulator.Scalars(key)[-1].value)
+    return costs
 
 
 @dataclass
@@ -219,6 +239,7 @@ class Run:
     wall_s: float
     train_minutes: np.ndarray  # (n_episodes,) wall-clock at the end of each training episode (monitor.csv)
     train_returns: np.ndarray  # (n_episodes,)
+    costs: dict[str, float]  # COST_KEYS' final values (MPC runs trained by compare; empty otherwise)
 
 
 def load_run(folder: Path) -> Run:
@@ -234,10 +255,12 @@ def load_run(folder: Path) -> Run:
         eval_returns = np.stack([table[name] for name in return_columns], axis=1).mean(axis=1)
     monitor = load_results(str(folder))
     hours, _ = ts2xy(monitor, X_WALLTIME)
+    record = json.loads((folder / "wall_clock.json").read_text())
     return Run(
         eval_steps=eval_steps,
         eval_returns=eval_returns,
-        wall_s=json.loads((folder / "wall_clock.json").read_text())["wall_s"],
+        wall_s=record["wall_s"],
+        costs=record.get("costs", {}),
         train_minutes=np.asarray(hours) * 60,
         train_returns=monitor["r"].to_numpy(),
     )
@@ -256,6 +279,12 @@ def summarize(runs: dict[str, list[Run]]) -> list[dict]:
                 "final": (float(np.mean(final)), float(np.std(final))),
                 "best": (float(np.mean(best)), float(np.std(best))),
                 "wall_min": float(np.mean([run.wall_s for run in seeds])) / 60,
+                # mean over the seeds that logged it
+                "costs": {
+                    key: float(np.mean([run.costs[key] for run in seeds if key in run.costs]))
+                    for key in COST_KEYS
+                    if any(key in run.costs for run in seeds)
+                },
             }
         )
     return rows
@@ -287,6 +316,26 @@ def write_markdown(rows: list[dict], path: Path, args: argparse.Namespace) -> No
             f"| {row['algo']} | {row['seeds']} | {row['env_steps']} | {final[0]:.1f} ± {final[1]:.1f} "
             f"| {best[0]:.1f} ± {best[1]:.1f} | {row['wall_min']:.1f} |"
         )
+    costed = [row for row in rows if row["costs"]]
+    if costed:
+        lines += [
+            "",
+            (
+                "Where an MPC run's wall-clock went (minutes per seed, from its logged `time/*_s`; the rest is"
+                " evaluation and the harness) and the memory of its dataset D at the end:"
+            ),
+            "",
+            "| algo | planning | fit | value | env steps | D (MB) |",
+            "|---|---|---|---|---|---|",
+        ]
+        for row in costed:
+            costs = row["costs"]
+            minutes = [
+                f"{costs[key] / 60:.1f}" if key in costs else ""
+                for key in ("time/planning_s", "time/fit_s", "time/value_s", "time/env_s")
+            ]
+            memory = f"{costs['train/dataset_mb']:.1f}" if "train/dataset_mb" in costs else ""
+            lines.append(f"| {row['algo']} | {' | '.join(minutes)} | {memory} |")
     write_atomic(path, "\n".join(lines) + "\n")
 
 

@@ -249,7 +249,17 @@ def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
     acp_run = compare.run_dir(tmp_path / "logs", "acp", "Swimmer-v5", 1, algo="pcpmpc")
     assert dict(yaml.unsafe_load((acp_run / "Swimmer-v5" / "config.yml").read_text()))["plan_range"] == 1
     assert (tmp_path / "out" / "compare.png").exists()
-    assert "| pcpmpc | 1 |" in (tmp_path / "out" / "compare.md").read_text()
+    markdown = (tmp_path / "out" / "compare.md").read_text()
+    assert "| pcpmpc | 1 |" in markdown
+    # where the MPC runs' time went, read from their TensorBoard events; none for PPO
+    costs = {row["algo"]: row["costs"] for row in rows}
+    assert costs["ppo"] == {} and set(costs["pcpmpc"]) == {
+        "time/planning_s",
+        "time/fit_s",
+        "time/env_s",
+        "train/dataset_mb",
+    }
+    assert all(value > 0 for value in costs["pcpmpc"].values()) and "| pets |" in markdown.split("D (MB)")[1]
     for algo in ("pcpmpc", "pets", "ppo"):  # seed 1 only, both eval episodes at every evaluation
         evaluations = np.load(compare.run_dir(tmp_path / "logs", algo, "Swimmer-v5", 1) / "evaluations.npz")
         assert evaluations["results"].shape[1] == 2 and evaluations["ep_lengths"].min() == 30
