@@ -57,6 +57,10 @@ PLANNER_ARGUMENTS = {
 }
 
 
+# the parts of a learn() whose wall-clock is logged as time/<part>_s
+TIME_PARTS = ("planning", "env", "fit", "value")
+
+
 class MPCAlgorithm(BaseAlgorithm):
     """
     Model-predictive control trained by on-policy data aggregation: D starts with episodes of the random policy
@@ -232,7 +236,7 @@ class MPCAlgorithm(BaseAlgorithm):
         # D's transitions ever added when the value was last trained (it trains on what came since)
         self._transitions_at_last_value_fit = 0
         # wall-clock of the current learn() by part (planning, env steps, fits, the value's training): time/<part>_s
-        self._seconds = dict.fromkeys(("planning", "env", "fit", "value"), 0.0)
+        self._seconds = dict.fromkeys(TIME_PARTS, 0.0)
 
     @abstractmethod
     def _predictor_kwargs(self) -> dict[str, Any]:
@@ -433,7 +437,7 @@ class MPCAlgorithm(BaseAlgorithm):
         )
         if reset_num_timesteps or self._open_episodes is None:
             self._start_open_episodes()
-        self._seconds = dict.fromkeys(("planning", "env", "fit", "value"), 0.0)
+        self._seconds = dict.fromkeys(TIME_PARTS, 0.0)
         callback.on_training_start(locals(), globals())
         iteration = 0
         # D <- trajectories from the random policy
