@@ -2,6 +2,7 @@
 
 import io
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -111,6 +112,12 @@ def test_auto_is_bfloat16_only_where_the_device_multiplies_it_fast(monkeypatch):
     monkeypatch.setattr(planning, "cpu_has_fast_bfloat16", lambda: True)
     assert resolve_planning_dtype("auto", "cpu") == "bfloat16"
     assert resolve_planning_dtype("float32", "cpu") == "float32"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # where bfloat16 is fast, asking for it by name is quiet
+        assert resolve_planning_dtype("bfloat16", "cpu") == "bfloat16"
+    monkeypatch.setattr(planning, "cpu_has_fast_bfloat16", lambda: False)
+    with pytest.warns(UserWarning, match="planning_dtype='bfloat16' on a CPU without AMX or AVX-512 BF16"):
+        assert resolve_planning_dtype("bfloat16", "cpu") == "bfloat16"  # kept: the user asked for it
     with pytest.raises(ValueError, match="planning_dtype must be one of"):
         PCPMPC(short_swimmer(), planning_dtype="float16")
     with pytest.raises(ValueError, match="compile_planning must be True or False"):
@@ -183,4 +190,3 @@ def test_per_step_schedule_early_stops_and_pets_takes_it():
         PCPMPC(short_swimmer(), fit_schedule="linear")
     with pytest.raises(ValueError, match="fit_updates_per_step"):
         PCPMPC(short_swimmer(), fit_updates_per_step=-1.0)
-

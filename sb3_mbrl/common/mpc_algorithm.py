@@ -31,7 +31,7 @@ from stable_baselines3.common.vec_env.patch_gym import _patch_env
 from sb3_mbrl.common.buffers import TrajectoryBuffer
 from sb3_mbrl.common.checks import check_bool, check_float, check_int
 from sb3_mbrl.common.planners import Planner, resolve_planner
-from sb3_mbrl.common.planning import resolve_planning_dtype
+from sb3_mbrl.common.planning import check_planning_dtype, resolve_planning_dtype
 from sb3_mbrl.common.policies import MPCPolicy, resolve_objective, resolve_predictor
 from sb3_mbrl.common.predictors import Predictor
 from sb3_mbrl.common.values import (
@@ -179,7 +179,7 @@ class MPCAlgorithm(BaseAlgorithm):
         if fit_schedule not in FIT_SCHEDULES:
             raise ValueError(f"fit_schedule must be one of {FIT_SCHEDULES}, got {fit_schedule!r}")
         check_float("fit_updates_per_step", fit_updates_per_step)
-        resolve_planning_dtype(planning_dtype, "cpu")
+        check_planning_dtype(planning_dtype)
         check_bool("compile_planning", compile_planning)
         if terminal_value is not None and terminal_value not in TERMINAL_VALUES:
             raise ValueError(f"terminal_value must be None or one of {list(TERMINAL_VALUES)}, got {terminal_value!r}")

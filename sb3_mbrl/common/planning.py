@@ -9,6 +9,7 @@ the predictor's normalisation, the state update s + delta and the returns stay f
 
 import functools
 import time
+import warnings
 from collections.abc import Callable, Sequence
 
 import torch as th
@@ -29,16 +30,28 @@ def cpu_has_fast_bfloat16() -> bool:
     return bool({"amx_bf16", "avx512_bf16"} & flags) and th.backends.mkldnn.is_available()
 
 
+def check_planning_dtype(planning_dtype: str) -> None:
+    """A clear error for a ``planning_dtype`` setting that is none of the allowed ones."""
+    if planning_dtype not in (*PLANNING_DTYPES, "auto"):
+        raise ValueError(f"planning_dtype must be one of {[*PLANNING_DTYPES, 'auto']}, got {planning_dtype!r}")
+
+
 def resolve_planning_dtype(planning_dtype: str, device: th.device | str) -> str:
     """
     The planning dtype a ``planning_dtype`` setting means on ``device``: ``"auto"`` is ``"bfloat16"`` on a CPU with
-    AMX or AVX-512 BF16 and on a CUDA device that supports bfloat16, ``"float32"`` elsewhere.
+    AMX or AVX-512 BF16 and on a CUDA device that supports bfloat16, ``"float32"`` elsewhere. ``"bfloat16"`` asked
+    for by name on a CPU without them is kept, with a warning: its products are many times slower there.
     """
-    if planning_dtype not in (*PLANNING_DTYPES, "auto"):
-        raise ValueError(f"planning_dtype must be one of {[*PLANNING_DTYPES, 'auto']}, got {planning_dtype!r}")
+    check_planning_dtype(planning_dtype)
+    device = th.device(device)
+    if planning_dtype == "bfloat16" and device.type == "cpu" and not cpu_has_fast_bfloat16():
+        warnings.warn(
+            "planning_dtype='bfloat16' on a CPU without AMX or AVX-512 BF16: its bfloat16 products are emulated, "
+            "many times slower than float32 (25x measured); planning_dtype='auto' picks float32 here",
+            stacklevel=2,
+        )
     if planning_dtype != "auto":
         return planning_dtype
-    device = th.device(device)
     if device.type == "cuda":
         return "bfloat16" if th.cuda.is_bf16_supported() else "float32"
     return "bfloat16" if device.type == "cpu" and cpu_has_fast_bfloat16() else "float32"
@@ -147,4 +160,3 @@ class PlanningNetwork:
     def compile_seconds(self) -> float:
         """Seconds this process spent compiling the signatures this network was called with (0 without compile)."""
         return sum(_COMPILE_SECONDS.get(signature, 0.0) for signature in self._signatures)
-

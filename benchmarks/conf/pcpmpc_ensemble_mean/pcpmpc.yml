@@ -3,9 +3,10 @@
 # noise_beta 0.25) with predictor 'pe_pcp': 5 Gaussian members on bootstrap resamples of D, 5 particles per plan
 # (one per member, TS-inf), each particle following its member's mean (sample=False: no draws from the Gaussians).
 # The best ensemble configuration (docs: results/ensemble).
-# It plans in bfloat16 with a compiled network (2.34x faster than float32 eager, bfloat16 eager 1.82x) and fits 0.5
-# gradient steps per new transition: 939.3 at 100k against float32 + epochs 990.1 (means of seeds 0, 1), 1.3-1.5x
-# faster end to end (docs: results/planning_speed).
+# It plans with a compiled network in bfloat16 where the CPU multiplies it in hardware (AMX or AVX-512 BF16: 2.34x
+# faster than float32 eager there, bfloat16 eager 1.82x), float32 elsewhere ('auto': on a CPU without them bfloat16
+# products are ~25x slower than float32), and fits 0.5 gradient steps per new transition: 939.3 at 100k against
+# float32 + epochs 990.1 (means of seeds 0, 1, on AMX), 1.3-1.5x faster end to end (docs: results/planning_speed).
 HalfCheetah-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 1e5
@@ -15,7 +16,7 @@ HalfCheetah-v5:
   planner: 'icem'
   n_candidates: 59
   predictor: 'pe_pcp'
-  planning_dtype: 'bfloat16'
+  planning_dtype: 'auto'
   compile_planning: True
   fit_schedule: 'per_step'
   policy_kwargs: "dict(planner_kwargs=dict(noise_beta=0.25), predictor_kwargs=dict(ensemble_size=5, n_particles=5, propagation='ts_inf', sample=False))"
