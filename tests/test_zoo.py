@@ -161,6 +161,10 @@ def test_optimize_runs_one_tiny_trial(tmp_path, algo, entry):
         "-optimize",
         "--n-trials",
         "1",
+        # a fixed seed fixes the sampled trial, and so this test's cost: an unseeded draw of PETS's space
+        # (horizon x particles x candidates x iterations) ranges 33x, up to minutes on a loaded 2-core CPU
+        "--seed",
+        "5",
         "-n",
         "150",
         "--n-evaluations",
