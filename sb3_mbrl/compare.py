@@ -26,9 +26,9 @@ finished runs under ``-f`` as they are (seeds and budgets run as separate proces
 budget).
 
 Every finished run's small results (its evaluations as ``evaluations.csv``, the training episodes' ``monitor.csv``
-files, ``wall_clock.json``) are kept in ``--out``/runs/<entry>_seed<k>/, a few KB each, to be committed beside
-``compare.md``: a later clone without the ``-f`` folder reuses them (a study that takes several sessions trains only
-what is missing) and ``--report`` draws them.
+files, ``wall_clock.json``) are kept in ``--out``/runs/<entry>_seed<k>/, a few KB each (generated output, git-ignored):
+a later rerun without the ``-f`` folder reuses them (a study that takes several sittings trains only what is missing)
+and ``--report`` draws them.
 """
 
 import argparse

@@ -288,21 +288,6 @@ def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
     assert compare.main([*argv, "--report"]) == rows
 
 
-def test_kept_compare_runs_under_results_are_not_git_ignored():
-    # a fresh clone resumes a study only if the kept runs were committed: .gitignore's runs/ (TensorBoard folders)
-    # must not hide results/<study>/runs/
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    if shutil.which("git") is None or not (root / ".git").exists():
-        pytest.skip("not a git checkout")
-    kept = "results/value_guided/compare_HalfCheetah-v5_100k/runs/ppo_seed0/evaluations.csv"
-    check = subprocess.run(["git", "check-ignore", "-q", "--no-index", kept], cwd=root)
-    assert check.returncode == 1, f"{kept} is git-ignored"
-    tensorboard = subprocess.run(["git", "check-ignore", "-q", "--no-index", "runs/tb/events"], cwd=root)
-    assert tensorboard.returncode == 0  # a TensorBoard folder named runs/ at the top stays out of git
-
-
 def test_compare_entries_are_algos_shipped_variants_or_labelled_files(tmp_path):
     from sb3_mbrl.compare import Entry, parse_entry
 
