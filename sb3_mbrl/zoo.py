@@ -17,7 +17,13 @@ MPC_ALGOS: dict[str, type[MPCAlgorithm]] = {ALGO_NAME: PCPMPC, "pets": PETS, VAL
 
 
 def hyperparams_dir() -> Path:
-    """The project's ``hyperparams/`` (installed as the package ``sb3_mbrl.hyperparams``, editable or not)."""
+    """
+    The project's ``hyperparams/``: the one beside this code in a source checkout (also when it is imported from
+    ``PYTHONPATH`` without being installed), else the installed package ``sb3_mbrl.hyperparams``.
+    """
+    checkout = Path(__file__).resolve().parent.parent
+    if (checkout / "setup.py").is_file() and (checkout / "hyperparams").is_dir():
+        return checkout / "hyperparams"
     return Path(str(files("sb3_mbrl.hyperparams")))
 
 

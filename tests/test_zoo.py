@@ -1,5 +1,6 @@
 """The rl-zoo3 harness: sb3_mbrl.train / enjoy are the zoo's own commands with PCPMPC registered."""
 
+import os
 import shutil
 import subprocess
 import sys
@@ -200,6 +201,33 @@ def test_config_with_a_bad_hyperparameter_gets_a_clear_error(tmp_path):
         succeed=False,
     )
     assert result.returncode != 0 and "horizon must be an int >= 1, got 0" in result.stderr
+
+
+def test_a_checkout_on_pythonpath_finds_its_own_hyperparameter_files(tmp_path):
+    # a source tree imported from PYTHONPATH without installing it (a study run from a git worktree) reads the
+    # hyperparams/ beside its code, not the installed copy's
+    from pathlib import Path
+
+    import sb3_mbrl
+
+    root = Path(sb3_mbrl.__file__).resolve().parent.parent
+    checkout = tmp_path / "checkout"
+    shutil.copytree(root / "sb3_mbrl", checkout / "sb3_mbrl", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(root / "hyperparams", checkout / "hyperparams")
+    shutil.copy(root / "setup.py", checkout / "setup.py")
+    code = "import sb3_mbrl.zoo as z; print(z.__file__); print(z.hyperparams_dir())"
+    result = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(checkout)},
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    module_file, found = result.stdout.split()
+    assert Path(module_file).parent == checkout / "sb3_mbrl"
+    assert Path(found) == checkout / "hyperparams"
+    assert (Path(found) / "pcpmpc_value.yml").is_file()
 
 
 def test_project_hyperparameter_files_name_only_known_envs():
