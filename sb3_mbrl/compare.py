@@ -21,7 +21,9 @@ machine or, with ``--ray-address``, on a Ray cluster whose nodes all see ``-f`` 
 
 Every run's zoo process gets ``--num-threads`` = ``--cpus-per-task`` (default 1), so that results do not depend on
 ``--jobs``. A finished (algo, seed) run (its final model saved) is reused on rerun, when its budget is
-``--n-timesteps``; an unfinished one (failed, killed) is started again. ``--report`` trains nothing and draws the
+``--n-timesteps``; an unfinished one (failed, killed, a session that ended) continues from its last checkpoint
+(``sb3_mbrl.train --checkpoint-freq``: the model, its dataset or replay buffer and the evaluation record, kept at
+every evaluation), so that a run longer than a sitting finishes over several. ``--report`` trains nothing and draws the
 finished runs under ``-f`` as they are (seeds and budgets run as separate processes, an algo measured at a smaller
 budget).
 
@@ -45,6 +47,7 @@ import numpy as np
 from stable_baselines3.common.monitor import load_results
 from stable_baselines3.common.results_plotter import X_WALLTIME, ts2xy, window_func
 
+from sb3_mbrl.common.checkpoints import read_checkpoint
 from sb3_mbrl.common.distributed import TasksFailed, add_arguments, die_with_parent, resources_from, run_tasks
 from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.reference import reference_lines
@@ -168,17 +171,25 @@ def reused(args: argparse.Namespace, entry: Entry, seed: int) -> Path | None:
 
 def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
     """
-    Train ``job`` = (entry, seed) through the zoo, from scratch (an unfinished run is started again); returns the run
-    folder, marked finished by its ``wall_clock.json`` once the zoo has exited without error. On Ray the zoo's
-    output goes to ``train.log`` in the run's ``-f`` folder.
+    Train ``job`` = (entry, seed) through the zoo, keeping a checkpoint at every evaluation; an unfinished run (a
+    stopped session, a killed job) continues from its last checkpoint, one without a checkpoint starts again. Returns
+    the run folder, marked finished by its ``wall_clock.json`` once the zoo has exited without error. On Ray the
+    zoo's output goes to ``train.log`` in the run's ``-f`` folder.
     """
     (entry, seed), resources = job, args.resources
     label, algo = entry.label, entry.algo
     folder = run_dir(args.log_folder, label, args.env, seed, algo)
     log_folder = seed_folder(args.log_folder, label, seed)
-    shutil.rmtree(log_folder, ignore_errors=True)  # an unfinished run starts again
+    checkpoint = read_checkpoint(folder) if folder.is_dir() else None
+    if checkpoint is not None and checkpoint.get("eval_freq") != args.eval_freq:
+        checkpoint = None  # another protocol: start again
+    if checkpoint is None:
+        shutil.rmtree(log_folder, ignore_errors=True)
     command = [sys.executable, "-m", "sb3_mbrl.train", "--algo", algo, "--env", args.env, "--seed", str(seed)]
-    command += ["-n", str(args.n_timesteps), "-f", str(log_folder)]
+    command += ["-n", str(args.n_timesteps), "-f", str(log_folder), "--checkpoint-freq", str(args.eval_freq)]
+    if checkpoint is not None:
+        command += ["--resume"]
+        print(f"{label} seed {seed}: resuming from its checkpoint at {checkpoint['num_timesteps']} env steps")
     command += ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes)]
     command += ["--n-eval-envs", str(args.n_eval_envs), "--num-threads", str(resources.cpus_per_task)]
     if algo in MPC_ALGOS:  # the dataset D, for studies of the models on it; TensorBoard for where the time went
@@ -193,8 +204,8 @@ def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
     start = time.perf_counter()
     log = log_folder / "train.log" if resources.uses_ray else None  # on Ray, away from the other tasks' output
     if log is not None:
-        log_folder.mkdir(parents=True)
-    with log.open("w") if log is not None else contextlib.nullcontext() as output:
+        log_folder.mkdir(parents=True, exist_ok=True)
+    with log.open("a") if log is not None else contextlib.nullcontext() as output:
         code = subprocess.run(
             command,
             check=False,
@@ -205,7 +216,9 @@ def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
     if code != 0:
         where = f"its output in {log}:\n" + "\n".join(log.read_text().splitlines()[-15:]) if log else "its output above"
         raise RuntimeError(f"{label} seed {seed}: the zoo exited with {code}, {where}")
-    record = {"wall_s": time.perf_counter() - start, "n_timesteps": args.n_timesteps}
+    # the wall-clock to train it: the sittings before, up to the checkpoint this one resumed from, and this one
+    before = checkpoint["wall_s"] if checkpoint is not None else 0.0
+    record = {"wall_s": before + time.perf_counter() - start, "n_timesteps": args.n_timesteps}
     record["costs"] = read_costs(log_folder / "tb")
     write_atomic(folder / "wall_clock.json", json.dumps(record))  # marks it finished
     return folder
@@ -216,17 +229,21 @@ COST_KEYS = ("time/planning_s", "time/fit_s", "time/value_s", "time/env_s", "tra
 
 
 def read_costs(tb_folder: Path) -> dict[str, float]:
-    """The last logged value of each of ``COST_KEYS`` in the TensorBoard events under ``tb_folder`` (empty when
-    there are none: the baselines log no such values)."""
+    """
+    Each of ``COST_KEYS`` in the TensorBoard events under ``tb_folder`` (empty when there are none: the baselines
+    log no such values): the seconds are counted per sitting (events file) of a resumed run, so theirs is the sum of
+    each sitting's last value (work redone after a resume included); D's memory is the last value.
+    """
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    costs = {}
-    for events in sorted(tb_folder.rglob("events.out.tfevents.*")):
+    costs: dict[str, float] = {}
+    for events in sorted(tb_folder.rglob("events.out.tfevents.*")):  # the sittings in order (a timestamp in the name)
         accumulator = EventAccumulator(str(events))
         accumulator.Reload()
         for key in COST_KEYS:
             if key in accumulator.Tags()["scalars"]:
-                costs[key] = float(accumulator.Scalars(key)[-1].value)
+                value = float(accumulator.Scalars(key)[-1].value)
+                costs[key] = costs.get(key, 0.0) + value if key.startswith("time/") else value
     return costs
 
 

@@ -216,3 +216,22 @@ def run(entry_point, project_config: bool = True) -> None:
         if config is not None and config.endswith((".yml", ".yaml")):
             check_config(config)
     entry_point()
+
+
+def run_train() -> None:
+    """
+    ``python -m sb3_mbrl.train``: the zoo's ``train`` (see ``run``) whose runs can keep a checkpoint
+    (``--checkpoint-freq``) and continue from it (``--resume``): ``sb3_mbrl.experiment``.
+    """
+    import functools
+
+    import rl_zoo3.train
+
+    from sb3_mbrl.experiment import ResumableExperimentManager, resume_options
+
+    options, rest = resume_options(sys.argv[1:])
+    sys.argv = [sys.argv[0], *rest]
+    rl_zoo3.train.ExperimentManager = functools.partial(
+        ResumableExperimentManager, checkpoint_freq=options.checkpoint_freq, resume=options.resume
+    )
+    run(rl_zoo3.train.train)
