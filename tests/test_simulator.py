@@ -156,6 +156,53 @@ def test_sweep_writes_cells_and_skips_finished_ones(tmp_path, monkeypatch):
     assert (tmp_path / "Swimmer-v5.csv").read_text().count("\n") == 3 and (tmp_path / "Swimmer-v5.png").exists()
 
 
+@pytest.mark.parametrize("env_id, planner", [("Swimmer-v5", "icem"), ("Ant-v5", "cem")])
+def test_an_interrupted_cell_goes_on_from_its_partial_episode_step_for_step(tmp_path, env_id, planner):
+    # Ant's reward reads body positions derived from qpos (get_body_com): restored with the simulation's state
+    config = {
+        **horizon_sweep.CELL_DEFAULTS,
+        "env": env_id,
+        "planner": planner,
+        "horizon": 4,
+        "seed": 3,
+        "episode_steps": 25,
+        "n_candidates": 8,
+        "n_elites": 2,
+        "cem_iterations": 2,
+        "objective": "reward",
+        "planning_action_noise": 0.1,
+        "planner_settings": {"noise_beta": 2.0} if planner == "icem" else {},
+    }
+    whole = horizon_sweep.run_cell(config, threads=1)
+
+    class KilledAfter:  # a progress bar whose job is killed after 13 steps
+        steps = 0
+
+        def update(self, n):
+            self.steps += n
+            if self.steps == 13:
+                raise KeyboardInterrupt
+
+        def set_postfix(self, *args, **kwargs):
+            pass
+
+    partial = tmp_path / "partial.pkl"
+    with pytest.raises(KeyboardInterrupt):
+        horizon_sweep.run_cell(config, threads=1, step_bar=KilledAfter(), partial=partial, save_every=5)
+    class Recording(KilledAfter):
+        updates: list[int] = []
+
+        def update(self, n):
+            self.updates.append(n)
+
+    bar = Recording()
+    resumed = horizon_sweep.run_cell(config, threads=1, step_bar=bar, partial=partial, save_every=5)
+    assert bar.updates == [10] + [1] * 15  # it went on from the episode kept at step 10, not from the start
+    for key in ("return", "steps", "terminated", "max_abs_root_angle", "unstable_step", "stable_return"):
+        assert resumed[key] == whole[key], key
+    assert resumed["steps"] == 25
+
+
 def test_x_progress_objective_is_the_root_x_displacement():
     start, actions, env_states, _, _ = env_trajectory("Swimmer-v5")
     model = PCPMPC(gym.make("Swimmer-v5"), **GT_TINY, objective="x_progress")  # x is qpos[0]: no x_index needed

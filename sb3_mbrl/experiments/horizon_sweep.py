@@ -9,8 +9,10 @@ Return of ground-truth MPC against the planning horizon (paper 3.2, Fig. 4; Appe
 Each (env, horizon, budget, seed) cell is one episode of ``PCPMPC(env, predictor="mujoco", planner=...)`` scored with
 the env's original reward. ``--budgets`` are model evaluations (plans scored) per timestep: each sets the planner's N
 to the largest whose budget fits (CEM: N x rounds; iCEM: its shrinking populations, kept elites and mean plan). A
-finished cell is written to ``<out>/cells/`` as soon as it ends (atomically) and skipped on rerun, so an interrupted
-sweep loses only the cells in progress; several processes may share one ``--out`` (each skips the cells the others
+finished cell is written to ``<out>/cells/`` as soon as it ends (atomically) and skipped on rerun; a cell in progress
+keeps its episode so far in ``<out>/partial/`` every 10 steps (the simulation's state, the planner's warm start, the
+random states), so an interrupted sweep goes on from there, step for step the episode it would have been, and an
+episode of many hours spans sittings. Several processes may share one ``--out`` (each skips the cells the others
 finished). After every cell the CSV and PNG are rewritten from all cells.
 
 ``--jobs N`` runs N cells at a time as Ray tasks (``pip install -e ".[distributed]"``; ``--ray-address`` for a
@@ -21,6 +23,8 @@ cluster), each with ``--cpus-per-task`` CPUs and as many MuJoCo rollout threads 
 
 import argparse
 import json
+import os
+import pickle
 import textwrap
 import time
 from pathlib import Path
@@ -36,7 +40,7 @@ from sb3_mbrl.common.files import save_figure_atomic, write_atomic
 from sb3_mbrl.common.mpc_algorithm import PLANNER_ARGUMENTS
 from sb3_mbrl.common.planners import PLANNERS, resolve_planner
 from sb3_mbrl.common.reference import PAPER_HORIZON_RETURNS, PAPER_PLANNER_CEILINGS, env_family
-from sb3_mbrl.common.simulator import PhysicsStateObservation, SimulationStability
+from sb3_mbrl.common.simulator import PhysicsStateObservation, SimulationStability, mujoco_env
 
 CSV_FIELDS = [
     "env",
@@ -151,12 +155,28 @@ def candidates_for_budget(config: dict[str, Any], budget: int) -> int:
     return n_candidates
 
 
-def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None = None) -> dict[str, Any]:
+def _time_limit(env: gym.Env) -> gym.wrappers.TimeLimit:
+    """The ``TimeLimit`` among ``env``'s wrappers."""
+    while not isinstance(env, gym.wrappers.TimeLimit):
+        env = env.env
+    return env
+
+
+def run_cell(
+    config: dict[str, Any],
+    threads: int | None,
+    step_bar: tqdm | None = None,
+    partial: Path | None = None,
+    save_every: int = 10,
+) -> dict[str, Any]:
     """
     One episode of ground-truth MPC; returns the config with its return, length, planning cost, the largest
     |qpos[2]| it reached (the root's pitch on HalfCheetah, Hopper, Walker2d: above pi/2 the body has flipped over),
     and ``unstable_step``: the first step at which the executed simulation went unstable (None: never), after which
     the return means nothing; ``stable_return`` is the return of the steps before it.
+
+    With ``partial``, the episode so far is kept there every ``save_every`` steps (atomically): the simulation's
+    ``MjData``, the planner's warm start, torch's and numpy's random states and the sums; a later call with the same ``partial`` goes on from it, to the same episode step for step.
     """
     env = gym.make(config["env"], max_episode_steps=config["episode_steps"])
     env = PhysicsStateObservation(SimulationStability(env))
@@ -177,40 +197,90 @@ def run_cell(config: dict[str, Any], threads: int | None, step_bar: tqdm | None 
     vec_env = model.get_env()
     vec_env.seed(config["seed"])
     observation = vec_env.reset()
-    state, episode_start = None, np.ones(1, dtype=bool)
-    episode_return, steps, planning_seconds, done, info = 0.0, 0, 0.0, False, {}
-    unstable_step, stable_return = None, None
     root_angle_index = -model.policy.predictor.simulator.state_size + 3  # physics state: time, then qpos
-    max_abs_root_angle = abs(float(observation[0, root_angle_index]))
-    start = time.perf_counter()
-    while not done:
+    progress = {
+        "observation": observation,
+        "state": None,
+        "episode_start": np.ones(1, dtype=bool),
+        "episode_return": 0.0,
+        "steps": 0,
+        "planning_seconds": 0.0,
+        "wall_s": 0.0,
+        "done": False,
+        "info": {},
+        "unstable_step": None,
+        "stable_return": None,
+        "max_abs_root_angle": abs(float(observation[0, root_angle_index])),
+    }
+    simulation = mujoco_env(vec_env.envs[0])
+    if partial is not None and partial.exists():
+        progress = _restore(partial, simulation, _time_limit(vec_env.envs[0]))
+        if step_bar is not None:
+            step_bar.update(progress["steps"])
+    start = time.perf_counter() - progress["wall_s"]
+    while not progress["done"]:
         tic = time.perf_counter()
-        action, state = model.predict(observation, state if config["warm_start"] else None, episode_start)
-        planning_seconds += time.perf_counter() - tic
-        observation, reward, dones, infos = vec_env.step(action)
-        if unstable_step is None and infos[0]["simulation_unstable"]:
-            unstable_step, stable_return = steps, episode_return
-        episode_return += float(reward[0])
-        steps += 1
-        done, info, episode_start = bool(dones[0]), infos[0], dones
-        last_observation = info["terminal_observation"] if done else observation[0]
-        max_abs_root_angle = max(max_abs_root_angle, abs(float(last_observation[root_angle_index])))
+        state = progress["state"] if config["warm_start"] else None
+        action, progress["state"] = model.predict(progress["observation"], state, progress["episode_start"])
+        progress["planning_seconds"] += time.perf_counter() - tic
+        progress["observation"], reward, dones, infos = vec_env.step(action)
+        if progress["unstable_step"] is None and infos[0]["simulation_unstable"]:
+            progress["unstable_step"], progress["stable_return"] = progress["steps"], progress["episode_return"]
+        progress["episode_return"] += float(reward[0])
+        progress["steps"] += 1
+        progress["done"], progress["info"], progress["episode_start"] = bool(dones[0]), infos[0], dones
+        done = progress["done"]
+        last_observation = progress["info"]["terminal_observation"] if done else progress["observation"][0]
+        progress["max_abs_root_angle"] = max(
+            progress["max_abs_root_angle"], abs(float(last_observation[root_angle_index]))
+        )
+        if partial is not None and (done or progress["steps"] % save_every == 0):
+            progress["wall_s"] = time.perf_counter() - start
+            _keep(partial, progress, simulation)
         if step_bar is not None:
             step_bar.update(1)
-            step_bar.set_postfix(ret=f"{episode_return:.1f}", refresh=False)
+            step_bar.set_postfix(ret=f"{progress['episode_return']:.1f}", refresh=False)
     model.policy.predictor.simulator.close()
     vec_env.close()
+    steps, episode_return, unstable_step = progress["steps"], progress["episode_return"], progress["unstable_step"]
     return {
         **config,
         "return": episode_return,
         "steps": steps,
-        "terminated": not info.get("TimeLimit.truncated", False),
-        "max_abs_root_angle": max_abs_root_angle,
+        "terminated": not progress["info"].get("TimeLimit.truncated", False),
+        "max_abs_root_angle": progress["max_abs_root_angle"],
         "unstable_step": unstable_step,
-        "stable_return": episode_return if unstable_step is None else stable_return,
-        "planning_ms_per_step": 1000.0 * planning_seconds / steps,
+        "stable_return": episode_return if unstable_step is None else progress["stable_return"],
+        "planning_ms_per_step": 1000.0 * progress["planning_seconds"] / steps,
         "wall_s": time.perf_counter() - start,
     }
+
+
+def _keep(partial: Path, progress: dict[str, Any], simulation) -> None:
+    """Write the episode so far (``run_cell``'s ``partial``) atomically, with the whole ``MjData`` of the
+    simulation (its state and what the env's next reward reads from it, such as body positions)."""
+    import torch as th
+
+    record = {**progress, "data": simulation.data, "torch_rng": th.get_rng_state(), "numpy_rng": np.random.get_state()}
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    temporary = partial.with_name(f".{partial.name}.{os.getpid()}.tmp")
+    with temporary.open("wb") as file:
+        pickle.dump(record, file)
+    os.replace(temporary, partial)
+
+
+def _restore(partial: Path, simulation, time_limit: gym.wrappers.TimeLimit) -> dict[str, Any]:
+    """The episode kept in ``partial``, with the simulation, the time limit's count and the random states set back."""
+    import mujoco
+    import torch as th
+
+    with partial.open("rb") as file:
+        record = pickle.load(file)
+    mujoco.mj_copyData(simulation.data, simulation.model, record.pop("data"))
+    th.set_rng_state(record.pop("torch_rng"))
+    np.random.set_state(record.pop("numpy_rng"))
+    time_limit._elapsed_steps = record["steps"]
+    return record
 
 
 # options added after cells were first written: an older cell ran with the default
@@ -454,6 +524,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         for config, result in run_tasks(sweep_cell, todo, resources, _describe, shared, desc="cells"):
             if not (cell_dir / cell_name(config)).exists():  # as soon as it ends, here whichever node ran it
                 write_atomic(cell_dir / cell_name(config), json.dumps(result, indent=1))
+            partial_path(args.out.resolve(), config).unlink(missing_ok=True)
             tqdm.write(
                 f"{_describe(config)}: return {result['return']:.1f} in {result['steps']} steps, "
                 f"{result['planning_ms_per_step']:.0f} ms/step"
@@ -486,10 +557,16 @@ def sweep_cell(config: dict[str, Any], out: Path, threads: int | None, step_bar:
     path = out / "cells" / cell_name(config)
     if path.exists():
         return {**CELL_DEFAULTS, **json.loads(path.read_text())}
+    partial = partial_path(out, config)
     if step_bar:
         with tqdm(total=config["episode_steps"], desc="steps", position=1, leave=False, mininterval=5) as steps:
-            return run_cell(config, threads, steps)
-    return run_cell(config, threads)
+            return run_cell(config, threads, steps, partial=partial)
+    return run_cell(config, threads, partial=partial)
+
+
+def partial_path(out: Path, config: dict[str, Any]) -> Path:
+    """Where the episode of ``config``'s cell is kept while it runs (``run_cell``'s ``partial``)."""
+    return out / "partial" / f"{Path(cell_name(config)).stem}.pkl"
 
 
 def write_results(args: argparse.Namespace, names: set[str], stem: str) -> list[dict[str, Any]]:
