@@ -367,6 +367,16 @@ def test_project_mpc_entries_build_their_planner():
                 assert getattr(model.planner, key) == value, (name, env_id, key)
 
 
+def test_the_1m_configuration_is_pcpmpc_yml_with_the_long_run_fit_schedule():
+    from pathlib import Path
+
+    project = yaml.safe_load((hyperparams_dir() / "pcpmpc.yml").read_text())
+    long_run = Path(__file__).resolve().parent.parent / "benchmarks" / "conf" / "pcpmpc_1m" / "pcpmpc.yml"
+    for env_id, entry in yaml.safe_load(long_run.read_text()).items():
+        assert entry.pop("fit_schedule") == "per_step" and entry.pop("n_timesteps") == 1e6
+        assert entry == {key: value for key, value in project[env_id].items() if key != "n_timesteps"}, env_id
+
+
 def test_demo_reads_the_swimmer_entry_as_the_zoo_does():
     from sb3_mbrl import PCPMPC
     from sb3_mbrl.demo import zoo_settings
