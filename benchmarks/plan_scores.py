@@ -5,8 +5,8 @@ against. Loads a value-guided PCPMPC checkpoint (a model with ``terminal_value="
 ``--steps`` steps of real episodes with it, and reports per step the best candidate's lead over the median score
 and the first actions' distances from the actor's action.
 
-    python benchmarks/plan_scores.py --model benchmarks/out/lc/learning_curve_HalfCheetah-v5_value_td3_h10/seed_0/checkpoint.zip \
-        --env HalfCheetah-v5 --steps 200
+    python benchmarks/plan_scores.py --env HalfCheetah-v5 --steps 200 \
+        --model benchmarks/out/lc/learning_curve_HalfCheetah-v5_value_td3_h10_arc10/seed_0/checkpoint.zip
 """
 
 import argparse

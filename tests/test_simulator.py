@@ -189,6 +189,7 @@ def test_an_interrupted_cell_goes_on_from_its_partial_episode_step_for_step(tmp_
     partial = tmp_path / "partial.pkl"
     with pytest.raises(KeyboardInterrupt):
         horizon_sweep.run_cell(config, threads=1, step_bar=KilledAfter(), partial=partial, save_every=5)
+
     class Recording(KilledAfter):
         updates: list[int] = []
 
