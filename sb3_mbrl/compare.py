@@ -180,7 +180,7 @@ def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
     label, algo = entry.label, entry.algo
     folder = run_dir(args.log_folder, label, args.env, seed, algo)
     log_folder = seed_folder(args.log_folder, label, seed)
-    checkpoint = read_checkpoint(folder) if folder.is_dir() else None
+    checkpoint = read_checkpoint(folder)
     if checkpoint is not None and checkpoint.get("eval_freq") != args.eval_freq:
         checkpoint = None  # another protocol: start again
     if checkpoint is None:

@@ -96,16 +96,16 @@ class ResumableExperimentManager(ExperimentManager):
             if evaluation is not None and self.checkpoint.get("evaluations") is not None:
                 restore_eval_record(evaluation, self.checkpoint["evaluations"])
         if self.checkpoint_freq > 0:
-            if evaluation is not None and self.checkpoint_freq % self._eval_freq_steps != 0:
+            # both count calls (vec env steps), as the zoo's callbacks do: create_callbacks divided eval_freq
+            checkpoint_calls = max(self.checkpoint_freq // self.n_envs, 1)
+            if evaluation is not None and checkpoint_calls % self.eval_freq != 0:
                 raise ValueError(
                     f"--checkpoint-freq {self.checkpoint_freq} must be a multiple of --eval-freq "
                     f"{self._eval_freq_steps}, so that a resumed run evaluates at the same env steps"
                 )
-            if self.checkpoint_freq % self.n_envs != 0:
-                raise ValueError(f"--checkpoint-freq {self.checkpoint_freq} must be a multiple of n_envs={self.n_envs}")
             self.callbacks.append(  # after the EvalCallback: a checkpoint at an evaluation step holds that evaluation
                 ResumableCheckpointCallback(
-                    self.checkpoint_freq // self.n_envs,
+                    checkpoint_calls,
                     self.save_path,
                     evaluation,
                     wall_s_before=self.checkpoint["wall_s"] if self.checkpoint is not None else 0.0,

@@ -5,7 +5,7 @@ Resumable training: one checkpoint a run continues from after it was stopped (a 
 ``<run>/checkpoints/<env steps>/``: the model (``model.zip``), the data it learns from (the MPC algorithms' trajectory
 dataset D or an off-policy replay buffer, ``replay_buffer.pkl``), VecNormalize's statistics, and in
 ``<run>/checkpoints/latest.json`` the env steps, the wall-clock spent so far and the evaluation record up to then.
-``sb3_mbrl.train --resume`` continues from it (``sb3_mbrl.zoo.ResumableExperimentManager``).
+``sb3_mbrl.train --resume`` continues from it (``sb3_mbrl.experiment.ResumableExperimentManager``).
 """
 
 import json

@@ -11,6 +11,16 @@ def write_atomic(path: Path, text: str) -> None:
     os.replace(temporary, path)
 
 
+def pickle_atomic(path: Path, value: object) -> None:
+    """``pickle.dump(value)`` to ``path`` atomically."""
+    import pickle
+
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with temporary.open("wb") as file:
+        pickle.dump(value, file)
+    os.replace(temporary, path)
+
+
 def save_figure_atomic(fig, path: Path, dpi: int = 110) -> None:
     """``fig.savefig(path)`` atomically, then close the figure."""
     import matplotlib.pyplot as plt

@@ -23,7 +23,6 @@ cluster), each with ``--cpus-per-task`` CPUs and as many MuJoCo rollout threads 
 
 import argparse
 import json
-import os
 import pickle
 import textwrap
 import time
@@ -36,7 +35,7 @@ from tqdm.auto import tqdm
 
 from sb3_mbrl import PCPMPC
 from sb3_mbrl.common.distributed import TasksFailed, add_arguments, resources_from, run_tasks
-from sb3_mbrl.common.files import save_figure_atomic, write_atomic
+from sb3_mbrl.common.files import pickle_atomic, save_figure_atomic, write_atomic
 from sb3_mbrl.common.mpc_algorithm import PLANNER_ARGUMENTS
 from sb3_mbrl.common.planners import PLANNERS, resolve_planner
 from sb3_mbrl.common.reference import PAPER_HORIZON_RETURNS, PAPER_PLANNER_CEILINGS, env_family
@@ -176,7 +175,8 @@ def run_cell(
     the return means nothing; ``stable_return`` is the return of the steps before it.
 
     With ``partial``, the episode so far is kept there every ``save_every`` steps (atomically): the simulation's
-    ``MjData``, the planner's warm start, torch's and numpy's random states and the sums; a later call with the same ``partial`` goes on from it, to the same episode step for step.
+    ``MjData``, the planner's warm start, torch's and numpy's random states and the sums; a later call with the same
+    ``partial`` goes on from it, to the same episode step for step.
     """
     env = gym.make(config["env"], max_episode_steps=config["episode_steps"])
     env = PhysicsStateObservation(SimulationStability(env))
@@ -263,10 +263,7 @@ def _keep(partial: Path, progress: dict[str, Any], simulation) -> None:
 
     record = {**progress, "data": simulation.data, "torch_rng": th.get_rng_state(), "numpy_rng": np.random.get_state()}
     partial.parent.mkdir(parents=True, exist_ok=True)
-    temporary = partial.with_name(f".{partial.name}.{os.getpid()}.tmp")
-    with temporary.open("wb") as file:
-        pickle.dump(record, file)
-    os.replace(temporary, partial)
+    pickle_atomic(partial, record)
 
 
 def _restore(partial: Path, simulation, time_limit: gym.wrappers.TimeLimit) -> dict[str, Any]:

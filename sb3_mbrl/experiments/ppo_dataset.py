@@ -24,6 +24,7 @@ import torch as th
 from tqdm.auto import tqdm
 
 from sb3_mbrl.common.buffers import TrajectoryBuffer
+from sb3_mbrl.common.files import pickle_atomic
 from sb3_mbrl.common.predictors import PlanConditionalPredictor
 
 
@@ -40,10 +41,7 @@ class PPODataset:
 
     def save(self, path: Path) -> None:
         """Atomically: an interrupted save leaves the last good dataset."""
-        temporary = path.with_name(f".{path.name}.tmp")
-        with open(temporary, "wb") as file:
-            pickle.dump(self, file)
-        temporary.replace(path)
+        pickle_atomic(path, self)
 
     @staticmethod
     def load(path: Path) -> "PPODataset":
