@@ -102,7 +102,9 @@ def sample_pcpmpc_value_params(trial, n_actions: int, n_envs: int, additional_ar
         params["n_actor_plans"] = 0
     else:
         params["n_actor_plans"] = trial.suggest_categorical("n_actor_plans", [0, 1, 4])
-        params["actor_regularization"] = trial.suggest_categorical("actor_regularization", [0.0, 0.1, 1.0])
+        # lambda against a plan's lead over the median candidate (about 8 on HalfCheetah and Swimmer,
+        # benchmarks/plan_scores.py): 10 costs the winning plan about a third of its lead
+        params["actor_regularization"] = trial.suggest_categorical("actor_regularization", [0.0, 1.0, 3.0, 10.0, 30.0])
     return params
 
 

@@ -419,7 +419,7 @@ def test_value_search_space_gives_settings_pcpmpc_accepts():
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
     learners = set()
-    for _ in range(12):
+    for _ in range(30):
         params = sample_pcpmpc_value_params(study.ask(), n_actions=1, n_envs=1, additional_args={})
         learners.add(params["terminal_value"])
         PCPMPC("MlpPolicy", point_mass(), **params)
