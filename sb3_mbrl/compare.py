@@ -27,6 +27,9 @@ every evaluation), so that a run longer than a sitting finishes over several. ``
 finished runs under ``-f`` as they are (seeds and budgets run as separate processes, an algo measured at a smaller
 budget).
 
+A value-guided MPC run (``pcpmpc_value``, ``terminal_value="sac"`` / ``"td3"``) also gets its learned actor alone
+evaluated at the end on the same protocol (``model.actor_model``, no planning), in its own table of ``compare.md``.
+
 Every finished run's small results (its evaluations as ``evaluations.csv``, the training episodes' ``monitor.csv``
 files, ``wall_clock.json``) are kept in ``--out``/runs/<entry>_seed<k>/, a few KB each (generated output, git-ignored):
 a later rerun without the ``-f`` folder reuses them (a study that takes several sittings trains only what is missing)
@@ -247,6 +250,56 @@ def read_costs(tb_folder: Path) -> dict[str, float]:
     return costs
 
 
+def actor_return(folder: Path, env_id: str, seed: int, args: argparse.Namespace) -> float | None:
+    """
+    The return of a value-guided MPC run's learned actor alone (``model.actor_model``: its SAC / TD3 policy, no
+    planning) on the compare protocol: ``--eval-episodes`` deterministic episodes on ``--n-eval-envs`` envs, made as
+    the zoo's ``enjoy`` makes them (the run's saved env settings and VecNormalize statistics). None for a run without
+    an actor (any other algo).
+    """
+    algo = folder.parent.name
+    if algo not in MPC_ALGOS:
+        return None
+    import torch
+    import yaml
+    from rl_zoo3.utils import create_test_env, get_saved_hyperparams
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(args.resources.cpus_per_task)
+    try:
+        model = MPC_ALGOS[algo].load(folder / f"{env_id}.zip", device="cpu")
+        if model.actor_model is None:
+            return None
+        stats_path = folder / env_id
+        hyperparams, stats = get_saved_hyperparams(str(stats_path), test_mode=True)
+        saved_args = yaml.load((stats_path / "args.yml").read_text(), Loader=yaml.UnsafeLoader)
+        env = create_test_env(
+            env_id,
+            n_envs=args.n_eval_envs,
+            stats_path=stats,
+            seed=seed,
+            should_render=False,
+            hyperparams=hyperparams,
+            env_kwargs=saved_args.get("env_kwargs") or {},
+        )
+        try:
+            mean, _ = evaluate_policy(model.actor_model, env, n_eval_episodes=args.eval_episodes, deterministic=True)
+        finally:
+            env.close()
+        return float(mean)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def add_actor_return(folder: Path, env_id: str, seed: int, args: argparse.Namespace) -> None:
+    """Record ``actor_return`` (see there) in the finished zoo run's ``wall_clock.json``, once."""
+    record = json.loads((folder / "wall_clock.json").read_text())
+    if "actor_return" not in record:
+        record["actor_return"] = actor_return(folder, env_id, seed, args)
+        write_atomic(folder / "wall_clock.json", json.dumps(record))
+
+
 @dataclass
 class Run:
     """One finished (algo, seed) run, read back from the zoo's logs."""
@@ -257,6 +310,7 @@ class Run:
     train_minutes: np.ndarray  # (n_episodes,) wall-clock at the end of each training episode (monitor.csv)
     train_returns: np.ndarray  # (n_episodes,)
     costs: dict[str, float]  # COST_KEYS' final values (MPC runs trained by compare; empty otherwise)
+    actor_return: float | None = None  # a value-guided run's actor alone at the end (None: no actor)
 
 
 def load_run(folder: Path) -> Run:
@@ -278,6 +332,7 @@ def load_run(folder: Path) -> Run:
         eval_returns=eval_returns,
         wall_s=record["wall_s"],
         costs=record.get("costs", {}),
+        actor_return=record.get("actor_return"),
         train_minutes=np.asarray(hours) * 60,
         train_returns=monitor["r"].to_numpy(),
     )
@@ -288,6 +343,7 @@ def summarize(runs: dict[str, list[Run]]) -> list[dict]:
     for algo, seeds in runs.items():
         final = [run.eval_returns[-1] for run in seeds]
         best = [run.eval_returns.max() for run in seeds]
+        actors = [run.actor_return for run in seeds if run.actor_return is not None]
         rows.append(
             {
                 "algo": algo,
@@ -296,6 +352,7 @@ def summarize(runs: dict[str, list[Run]]) -> list[dict]:
                 "final": (float(np.mean(final)), float(np.std(final))),
                 "best": (float(np.mean(best)), float(np.std(best))),
                 "wall_min": float(np.mean([run.wall_s for run in seeds])) / 60,
+                "actor": (float(np.mean(actors)), float(np.std(actors)), len(actors)) if actors else None,
                 # mean over the seeds that logged it
                 "costs": {
                     key: float(np.mean([run.costs[key] for run in seeds if key in run.costs]))
@@ -333,6 +390,21 @@ def write_markdown(rows: list[dict], path: Path, args: argparse.Namespace) -> No
             f"| {row['algo']} | {row['seeds']} | {row['env_steps']} | {final[0]:.1f} ± {final[1]:.1f} "
             f"| {best[0]:.1f} ± {best[1]:.1f} | {row['wall_min']:.1f} |"
         )
+    acting = [row for row in rows if row["actor"] is not None]
+    if acting:
+        lines += [
+            "",
+            (
+                "The learned actor alone (a value-guided run's SAC / TD3 policy, no planning), its final model on the"
+                " same evaluation protocol:"
+            ),
+            "",
+            "| algo | seeds | actor alone: final eval return |",
+            "|---|---|---|",
+        ]
+        for row in acting:
+            mean, std, count = row["actor"]
+            lines.append(f"| {row['algo']} | {count} | {mean:.1f} ± {std:.1f} |")
     costed = [row for row in rows if row["costs"]]
     if costed:
         lines += [
@@ -470,6 +542,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             raise SystemExit(str(failed))
     for (label, seed), folder in folders.items():
         if folder is not None and not kept(folder):  # a zoo folder: its small results are kept in --out
+            add_actor_return(folder, args.env, seed, args)
             keep_results(folder, results_dir(args.out, label, seed))
     runs = {
         entry.label: [load_run(folders[(entry.label, seed)]) for seed in seeds if folders[(entry.label, seed)]]

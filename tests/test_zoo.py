@@ -1,5 +1,6 @@
 """The rl-zoo3 harness: sb3_mbrl.train / enjoy are the zoo's own commands with PCPMPC registered."""
 
+import json
 import os
 import shutil
 import subprocess
@@ -292,6 +293,10 @@ def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
         "train/dataset_mb",
     }
     assert all(value > 0 for value in costs["pcpmpc"].values()) and "| pets |" in markdown.split("D (MB)")[1]
+    # no actor to evaluate alone in any of these runs: checked once, recorded as None, no such table
+    pcpmpc_run = compare.run_dir(tmp_path / "logs", "pcpmpc", "Swimmer-v5", 1)
+    assert json.loads((pcpmpc_run / "wall_clock.json").read_text())["actor_return"] is None
+    assert all(row["actor"] is None for row in rows) and "actor alone" not in markdown
     for algo in ("pcpmpc", "pets", "ppo"):  # seed 1 only, both eval episodes at every evaluation
         evaluations = np.load(compare.run_dir(tmp_path / "logs", algo, "Swimmer-v5", 1) / "evaluations.npz")
         assert evaluations["results"].shape[1] == 2 and evaluations["ep_lengths"].min() == 30
@@ -314,6 +319,34 @@ def test_compare_runs_end_to_end_and_reuses_finished_runs(tmp_path, capsys):
     assert compare.main(argv) == rows
     assert capsys.readouterr().out.count("reusing") == 4
     assert compare.main([*argv, "--report"]) == rows
+
+
+def test_compare_reports_the_value_guided_actor_alone_on_the_same_protocol(tmp_path):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from sb3_mbrl import PCPMPC, compare
+
+    conf_dir = tmp_path / "conf"
+    conf_dir.mkdir()
+    tiny = {**TINY_PCPMPC, "terminal_value": "td3", "value_learning_starts": 64}
+    (conf_dir / "pcpmpc_value.yml").write_text(yaml.safe_dump({"Swimmer-v5": tiny}))
+    argv = ["--env", "Swimmer-v5", "--algos", "pcpmpc_value", "--n-timesteps", "128", "--seeds", "1"]
+    argv += ["--first-seed", "1", "--eval-freq", "64", "--eval-episodes", "2", "--n-eval-envs", "2"]
+    argv += ["--env-kwargs", "max_episode_steps:30", "--conf-dir", str(conf_dir)]
+    argv += ["-f", str(tmp_path / "logs"), "--out", str(tmp_path / "out")]
+    rows = compare.main(argv)
+    run = compare.run_dir(tmp_path / "logs", "pcpmpc_value", "Swimmer-v5", 1)
+    recorded = json.loads((run / "wall_clock.json").read_text())["actor_return"]
+    # the final model's TD3 actor, no planning, on the eval protocol's envs (seeded as the zoo seeds them)
+    model = PCPMPC.load(run / "Swimmer-v5.zip", device="cpu")
+    envs = make_vec_env("Swimmer-v5", n_envs=2, seed=1, env_kwargs={"max_episode_steps": 30})
+    expected, _ = evaluate_policy(model.actor_model, envs, n_eval_episodes=2, deterministic=True)
+    assert recorded == pytest.approx(expected, rel=1e-6)
+    assert rows[0]["actor"] == (pytest.approx(expected, rel=1e-6), 0.0, 1)
+    assert f"| pcpmpc_value | 1 | {expected:.1f} ± 0.0 |" in (tmp_path / "out" / "compare.md").read_text()
+    kept = tmp_path / "out" / "runs" / "pcpmpc_value_seed1" / "wall_clock.json"
+    assert json.loads(kept.read_text())["actor_return"] == recorded  # kept with the run's small results
 
 
 def test_compare_entries_are_algos_shipped_variants_or_labelled_files(tmp_path):
