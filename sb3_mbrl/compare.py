@@ -182,6 +182,9 @@ def train(job: tuple[Entry, int], args: argparse.Namespace) -> Path:
     (entry, seed), resources = job, args.resources
     label, algo = entry.label, entry.algo
     folder = run_dir(args.log_folder, label, args.env, seed, algo)
+    if finished(folder, args.env):  # finished since the runs to train were listed (another compare on -f)
+        print(f"{label} seed {seed}: reusing {folder}, finished meanwhile")
+        return folder
     log_folder = seed_folder(args.log_folder, label, seed)
     checkpoint = read_checkpoint(folder)
     if checkpoint is not None and checkpoint.get("eval_freq") != args.eval_freq:

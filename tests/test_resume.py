@@ -125,3 +125,18 @@ def test_compare_continues_an_unfinished_run_from_its_checkpoint(tmp_path, capsy
     record = json.loads((run / "wall_clock.json").read_text())
     assert record["n_timesteps"] == 128 and record["wall_s"] > read_checkpoint(run)["wall_s"] > 0
     assert rows[0]["env_steps"] == 128 and rows[0]["costs"]["time/planning_s"] > 0
+
+
+def test_compare_does_not_train_again_a_run_that_finished_meanwhile(tmp_path, capsys):
+    from sb3_mbrl import compare
+
+    argv = ["--env", "Swimmer-v5", "--algos", "pcpmpc", "--n-timesteps", "64", "--seeds", "1"]
+    args = compare.parse_args([*argv, "-f", str(tmp_path / "logs"), "--out", str(tmp_path / "out")])
+    # listed as to train, then finished by another compare on the same -f before its turn came
+    folder = compare.run_dir(args.log_folder, "pcpmpc", "Swimmer-v5", 0)
+    folder.mkdir(parents=True)
+    (folder / "Swimmer-v5.zip").write_bytes(b"the other process's model")
+    (folder / "wall_clock.json").write_text(json.dumps({"wall_s": 1.0, "n_timesteps": 64}))
+    assert compare.train((args.entries[0], 0), args) == folder
+    assert "pcpmpc seed 0: reusing" in capsys.readouterr().out
+    assert (folder / "Swimmer-v5.zip").read_bytes() == b"the other process's model"
