@@ -410,6 +410,17 @@ def test_the_1m_configuration_is_pcpmpc_yml_with_the_long_run_fit_schedule():
         assert entry == {key: value for key, value in project[env_id].items() if key != "n_timesteps"}, env_id
 
 
+def test_the_no_arc_configuration_is_pcpmpc_value_yml_without_actor_regularization():
+    from pathlib import Path
+
+    project = yaml.safe_load((hyperparams_dir() / "pcpmpc_value.yml").read_text())
+    earlier = (
+        Path(__file__).resolve().parent.parent / "benchmarks" / "conf" / "pcpmpc_value_no_arc" / "pcpmpc_value.yml"
+    )
+    for env_id, entry in yaml.safe_load(earlier.read_text()).items():
+        assert project[env_id].pop("actor_regularization") == 10.0 and entry == project[env_id], env_id
+
+
 def test_demo_reads_the_swimmer_entry_as_the_zoo_does():
     from sb3_mbrl import PCPMPC
     from sb3_mbrl.demo import zoo_settings
