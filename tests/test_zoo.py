@@ -5,6 +5,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +27,7 @@ TINY_PCPMPC = {
     "policy_kwargs": "dict(net_arch=[32])",
 }
 SHORT_EPISODES = ["--env-kwargs", "max_episode_steps:50"]
+BENCHMARK_CONF = Path(__file__).resolve().parent.parent / "benchmarks" / "conf"
 PCPMPC_SWIMMER = ["--algo", "pcpmpc", "--env", "Swimmer-v5"]
 
 
@@ -401,18 +403,14 @@ def test_project_mpc_entries_build_their_planner():
 
 
 def test_the_1m_configuration_is_pcpmpc_yml_with_the_long_run_fit_schedule():
-    from pathlib import Path
-
     project = yaml.safe_load((hyperparams_dir() / "pcpmpc.yml").read_text())
-    long_run = Path(__file__).resolve().parent.parent / "benchmarks" / "conf" / "pcpmpc_1m" / "pcpmpc.yml"
+    long_run = BENCHMARK_CONF / "pcpmpc_1m" / "pcpmpc.yml"
     for env_id, entry in yaml.safe_load(long_run.read_text()).items():
         assert entry.pop("fit_schedule") == "per_step" and entry.pop("n_timesteps") == 1e6
         assert entry == {key: value for key, value in project[env_id].items() if key != "n_timesteps"}, env_id
 
 
 def test_the_no_arc_configuration_is_pcpmpc_value_yml_without_actor_regularization():
-    from pathlib import Path
-
     project = yaml.safe_load((hyperparams_dir() / "pcpmpc_value.yml").read_text())
     earlier = (
         Path(__file__).resolve().parent.parent / "benchmarks" / "conf" / "pcpmpc_value_no_arc" / "pcpmpc_value.yml"
