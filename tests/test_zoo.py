@@ -412,9 +412,7 @@ def test_the_1m_configuration_is_pcpmpc_yml_with_the_long_run_fit_schedule():
 
 def test_the_no_arc_configuration_is_pcpmpc_value_yml_without_actor_regularization():
     project = yaml.safe_load((hyperparams_dir() / "pcpmpc_value.yml").read_text())
-    earlier = (
-        Path(__file__).resolve().parent.parent / "benchmarks" / "conf" / "pcpmpc_value_no_arc" / "pcpmpc_value.yml"
-    )
+    earlier = BENCHMARK_CONF / "pcpmpc_value_no_arc" / "pcpmpc_value.yml"
     for env_id, entry in yaml.safe_load(earlier.read_text()).items():
         assert project[env_id].pop("actor_regularization") == 10.0 and entry == project[env_id], env_id
 
