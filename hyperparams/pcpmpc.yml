@@ -9,7 +9,8 @@ default:
   n_timesteps: !!float 5e4
   n_envs: 4
 
-# the learning curve (docs: results/learning_curves): 62.9 at 200k env steps (seed 0); sb3_mbrl.compare: 53.8 +- 9.7 (seeds 0-2).
+# the learning curve (docs: results/learning_curves): 62.9 at 200k env steps (seed 0); sb3_mbrl.compare: 44.5 +- 16.8 (seeds 0-2;
+# 53.8 +- 9.7 in an earlier run with the paper's epochs as the fit schedule).
 # iCEM (N=59, noise_beta=2, init_std=1) is the better planner with the exact model (179.0 against 151.5, seed 0) but
 # with the learned PCP it is behind CEM until 80k env steps (18.0 vs 40.9; the main job at 50k: -2.2 vs 58.9) and
 # ahead from 100k (92.1 vs 51.7 at 120k), one seed: Swimmer keeps CEM, which serves the 50k main job.
