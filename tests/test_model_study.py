@@ -117,6 +117,54 @@ def test_prediction_accuracy_trains_each_model_until_its_held_out_loss_stops_imp
         prediction_accuracy.main([*argv, "--max-gradient-steps", "10"])
 
 
+def test_an_interrupted_training_goes_on_from_its_last_evaluation_to_the_same_model(
+    dataset_folder, tmp_path, monkeypatch
+):
+    argv = ["--env", "Swimmer-v5", "--models", "rnn", "--gradient-steps", "20", "--batch-size", "16"]
+    argv += [
+        "--max-steps",
+        "20",
+        "--bptt-steps",
+        "20",
+        "--eval-windows",
+        "16",
+        "--cost-plans",
+        "64",
+        "--net-arch",
+        "16",
+    ]
+    argv += ["--patience", "3", "--eval-every", "10", "--max-gradient-steps", "200"]
+    for run in ("whole", "interrupted"):
+        (tmp_path / run).mkdir()
+        (tmp_path / run / "dataset.pkl").write_bytes((dataset_folder / "dataset.pkl").read_bytes())
+    whole = prediction_accuracy.main([*argv, "-f", str(tmp_path / "whole"), "--out", str(tmp_path / "whole_out")])
+
+    evaluate, calls = prediction_accuracy.held_out_loss, []
+
+    def interrupted_at_the_third_evaluation(*args):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return evaluate(*args)
+
+    run = [*argv, "-f", str(tmp_path / "interrupted"), "--out", str(tmp_path / "interrupted_out")]
+    monkeypatch.setattr(prediction_accuracy, "held_out_loss", interrupted_at_the_third_evaluation)
+    with pytest.raises(KeyboardInterrupt):
+        prediction_accuracy.main(run)
+    progress = th.load(tmp_path / "interrupted" / "models" / "rnn.progress.pt", weights_only=False)
+    assert progress["step"] == 30 and [step for step, _ in progress["held_out"]] == [20, 30]
+    assert not (tmp_path / "interrupted" / "models" / "rnn.pt").exists()
+    monkeypatch.setattr(prediction_accuracy, "held_out_loss", evaluate)
+    resumed = prediction_accuracy.main(run)
+    assert not (tmp_path / "interrupted" / "models" / "rnn.progress.pt").exists()
+    assert resumed["rnn"]["gradient_steps"] == whole["rnn"]["gradient_steps"]
+    for name in ("errors.csv", "training_loss.csv", "held_out_loss.csv"):
+        assert (tmp_path / "interrupted_out" / name).read_text() == (tmp_path / "whole_out" / name).read_text()
+    models = [th.load(tmp_path / run / "models" / "rnn.pt", weights_only=False) for run in ("whole", "interrupted")]
+    for key, value in models[0]["state_dict"].items():
+        assert th.equal(value, models[1]["state_dict"][key]), key
+
+
 def test_online_cells_record_errors_and_returns_per_fit_and_are_shared(dataset_folder, tmp_path, capsys):
     common = ["--env", "Swimmer-v5", "--n-timesteps", "12000", "--error-horizon", "50"]
     common += ["--dataset-folder", str(dataset_folder), "-f", str(tmp_path / "logs")]

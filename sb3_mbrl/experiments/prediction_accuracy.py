@@ -73,12 +73,32 @@ def held_out_loss(predictor: PlanConditionalPredictor, dataset: PPODataset, args
     return float(np.mean([float(predictor.loss(batch)) for batch in batches]))
 
 
-def train(predictor: PlanConditionalPredictor, dataset: PPODataset, args: argparse.Namespace, name: str) -> list[float]:
+def save_torch_atomic(path: Path, record: dict) -> None:
+    """``th.save`` through a temporary file in the same folder, so that an interrupted write keeps the last one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    th.save(record, temporary)
+    temporary.replace(path)
+
+
+def train(
+    predictor: PlanConditionalPredictor,
+    dataset: PPODataset,
+    args: argparse.Namespace,
+    name: str,
+    progress_path: Path | None = None,
+    settings: dict | None = None,
+) -> list[float]:
     """
     AMSGrad steps of ``--batch-size`` on the training episodes: ``--gradient-steps`` of them; with ``--patience P``,
     then on until the held-out loss (``held_out_loss``, every ``--eval-every`` steps) has not improved by 1% for P
     evaluations (at most ``--max-gradient-steps``), keeping the parameters of the best evaluation. Sets
-    ``predictor.gradient_steps`` (those of the kept parameters) and ``predictor.held_out_losses`` ((step, loss)).
+    ``predictor.gradient_steps`` (those of the kept parameters), ``predictor.held_out_losses`` ((step, loss)) and
+    ``predictor.train_seconds``.
+
+    Every ``--eval-every`` steps the whole training state (parameters, optimiser, random generators, losses, the best
+    evaluation) is written to ``progress_path`` with ``settings``; a later call with the same settings goes on from
+    there and ends where an uninterrupted one would, to the last bit.
 
     :return: the training loss every 100 steps
     """
@@ -87,30 +107,59 @@ def train(predictor: PlanConditionalPredictor, dataset: PPODataset, args: argpar
     optimizer = th.optim.Adam(predictor.parameters(), lr=args.learning_rate, amsgrad=True)
     losses, running, held_out = [], 0.0, []
     last_step = args.gradient_steps if args.patience is None else args.max_gradient_steps
-    best, best_step, best_state, stale = np.inf, args.gradient_steps, None, 0
-    for step in tqdm(range(1, last_step + 1), desc=f"training {name}", mininterval=5):
-        running += predictor.gradient_step(predictor.sample_batch(dataset.buffer, args.batch_size, rng), optimizer)
+    best, best_step, best_state, stale, first_step, seconds = np.inf, args.gradient_steps, None, 0, 1, 0.0
+    if progress_path is not None and progress_path.exists():
+        saved = th.load(progress_path, weights_only=False)
+        if saved["settings"] == settings:
+            predictor.load_state_dict(saved["state_dict"])
+            optimizer.load_state_dict(saved["optimizer"])
+            rng.bit_generator.state = saved["rng"]
+            th.set_rng_state(saved["torch_rng"])
+            losses, running, held_out = saved["losses"], saved["running"], saved["held_out"]
+            best, best_step, best_state, stale = saved["best"], saved["best_step"], saved["best_state"], saved["stale"]
+            first_step, seconds = saved["step"] + 1, saved["seconds"]
+            print(f"training {name}: resuming at gradient step {saved['step']} ({progress_path})")
+    start = time.perf_counter()
+    for step in tqdm(range(first_step, last_step + 1), desc=f"training {name}", mininterval=5, initial=first_step - 1):
+        batch = predictor.sample_batch(dataset.buffer, args.batch_size, rng)
+        running += predictor.gradient_step(batch, optimizer)
         if step % 100 == 0:
             losses.append(float(running) / 100)
             running = 0.0
+        if step % args.eval_every != 0:
+            continue
         # the RNN's curriculum ends within --gradient-steps: its held-out sequences have their full length from there
-        if args.patience is not None and step >= args.gradient_steps and step % args.eval_every == 0:
+        stop = False
+        if args.patience is not None and step >= args.gradient_steps:
             held_out.append((step, held_out_loss(predictor, dataset, args)))
             if held_out[-1][1] < 0.99 * best:
                 best, best_step, stale = held_out[-1][1], step, 0
                 best_state = {key: value.clone() for key, value in predictor.state_dict().items()}
             else:
                 stale += 1
-                if stale >= args.patience:
-                    break
+                stop = stale >= args.patience
+        if progress_path is not None and not stop and step < last_step:
+            progress = dict(settings=settings, step=step, seconds=seconds + time.perf_counter() - start)
+            progress.update(
+                state_dict=predictor.state_dict(), optimizer=optimizer.state_dict(), rng=rng.bit_generator.state
+            )
+            progress.update(torch_rng=th.get_rng_state(), losses=losses, running=running, held_out=held_out)
+            progress.update(best=best, best_step=best_step, best_state=best_state, stale=stale)
+            save_torch_atomic(progress_path, progress)
+        if stop:
+            break
     if best_state is not None:
         predictor.load_state_dict(best_state)
     predictor.gradient_steps, predictor.held_out_losses = best_step, held_out
+    predictor.train_seconds = seconds + time.perf_counter() - start
     return losses
 
 
 def trained(name: str, dataset: PPODataset, args: argparse.Namespace) -> PlanConditionalPredictor:
-    """The model ``name``, trained once and kept in ``-f/models/<name>.pt`` (with its settings and wall-clock)."""
+    """
+    The model ``name``, trained once and kept in ``-f/models/<name>.pt`` (with its settings and wall-clock); an
+    interrupted training goes on from ``-f/models/<name>.progress.pt``.
+    """
     obs_dim, act_dim = dataset.buffer.obs_dim, dataset.buffer.act_dim
     predictor = make_predictor(name, obs_dim, act_dim, args)
     path = args.log_folder / "models" / f"{name}.pt"
@@ -129,15 +178,13 @@ def trained(name: str, dataset: PPODataset, args: argparse.Namespace) -> PlanCon
             predictor.held_out_losses = saved.get("held_out_losses", [])
             return predictor.eval()
         print(f"{path} was trained with other settings ({saved['settings']}); training {name} again")
-    start = time.perf_counter()
-    losses = predictor.training_losses = train(predictor, dataset, args, name)
+    progress_path = path.with_name(f"{name}.progress.pt")
+    losses = predictor.training_losses = train(predictor, dataset, args, name, progress_path, settings)
     record = dict(state_dict=predictor.state_dict(), settings=settings, losses=losses)
     record.update(gradient_steps=predictor.gradient_steps, held_out_losses=predictor.held_out_losses)
-    record["train_seconds"] = predictor.train_seconds = time.perf_counter() - start
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    th.save(record, temporary)
-    temporary.replace(path)
+    record["train_seconds"] = predictor.train_seconds
+    save_torch_atomic(path, record)
+    progress_path.unlink(missing_ok=True)
     return predictor.eval()
 
 
