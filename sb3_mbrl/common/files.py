@@ -21,6 +21,16 @@ def pickle_atomic(path: Path, value: object) -> None:
     os.replace(temporary, path)
 
 
+def torch_save_atomic(path: Path, value: object) -> None:
+    """``torch.save(value)`` to ``path`` atomically (its folder created)."""
+    import torch as th
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    th.save(value, temporary)
+    os.replace(temporary, path)
+
+
 def save_figure_atomic(fig, path: Path, dpi: int = 110) -> None:
     """``fig.savefig(path)`` atomically, then close the figure."""
     import matplotlib.pyplot as plt

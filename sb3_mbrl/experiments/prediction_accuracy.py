@@ -19,7 +19,6 @@ the PNG go to ``--out``.
 """
 
 import argparse
-import os
 import re
 import time
 from pathlib import Path
@@ -29,7 +28,7 @@ import torch as th
 from torch import nn
 from tqdm.auto import tqdm
 
-from sb3_mbrl.common.files import save_figure_atomic, write_csv_atomic
+from sb3_mbrl.common.files import save_figure_atomic, torch_save_atomic, write_csv_atomic
 from sb3_mbrl.common.predictors import PlanConditionalPredictor
 from sb3_mbrl.common.recurrent import RecurrentPredictor
 from sb3_mbrl.experiments.ppo_dataset import (
@@ -71,14 +70,6 @@ def held_out_loss(predictor: PlanConditionalPredictor, dataset: PPODataset, args
     rng = np.random.default_rng(args.seed + 2)
     batches = (predictor.sample_batch(dataset.buffer, args.batch_size, rng, validation=True) for _ in range(8))
     return float(np.mean([float(predictor.loss(batch)) for batch in batches]))
-
-
-def save_torch_atomic(path: Path, record: dict) -> None:
-    """``th.save`` through a temporary file in the same folder, so that an interrupted write keeps the last one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    th.save(record, temporary)
-    temporary.replace(path)
 
 
 def train(
@@ -145,7 +136,7 @@ def train(
             )
             progress.update(torch_rng=th.get_rng_state(), losses=losses, running=running, held_out=held_out)
             progress.update(best=best, best_step=best_step, best_state=best_state, stale=stale)
-            save_torch_atomic(progress_path, progress)
+            torch_save_atomic(progress_path, progress)
         if stop:
             break
     if best_state is not None:
@@ -183,7 +174,7 @@ def trained(name: str, dataset: PPODataset, args: argparse.Namespace) -> PlanCon
     record = dict(state_dict=predictor.state_dict(), settings=settings, losses=losses)
     record.update(gradient_steps=predictor.gradient_steps, held_out_losses=predictor.held_out_losses)
     record["train_seconds"] = predictor.train_seconds
-    save_torch_atomic(path, record)
+    torch_save_atomic(path, record)
     progress_path.unlink(missing_ok=True)
     return predictor.eval()
 
