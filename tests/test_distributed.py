@@ -13,6 +13,9 @@ import yaml
 from sb3_mbrl.common.distributed import Resources, TasksFailed, run_tasks
 from tests.test_zoo import SHORT_EPISODES, TINY_PCPMPC, write_config
 
+# one local Ray per test process: under pytest-xdist (-n) these tests share one worker
+pytestmark = pytest.mark.xdist_group("ray")
+
 RAY_MISSING = 'Ray is not installed: pip install -e ".[distributed]" (.ci/run installs it)'
 
 
