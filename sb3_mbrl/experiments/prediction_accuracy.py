@@ -257,18 +257,13 @@ def plot(
         xlabel="timesteps into the future",
         ylabel="|error| of the distance travelled (x)",
         yscale="log",
-        title=f"{args.env}: {n_validation} validation episodes of PPO checkpoints",
+        title="distance error",
     )
     state_axis.set(
         xlabel="timesteps into the future",
         ylabel="state error (squared, units of std)",
         yscale="log",
-        title=(
-            f"same network, {args.gradient_steps} gradient steps of {args.batch_size}"
-            if args.patience is None
-            else f"same network, batches of {args.batch_size}, each until its held-out loss stopped improving"
-            f" (patience {args.patience} x {args.eval_every} steps)"
-        ),
+        title="state error",
     )
     cost_axis.set(
         xticks=range(len(args.models)),
@@ -277,6 +272,7 @@ def plot(
         yscale="log",
         title=f"cost: {args.cost_plans} plans, one CPU thread",
     )
+    cost_axis.set_ylim(top=4 * max(cost[name]["ms"] for name in args.models))  # room for the bars' labels
     cost_axis.tick_params(axis="x", labelsize=7)
     loss_axis.set(
         xlabel="gradient step",
@@ -287,6 +283,13 @@ def plot(
     for axis in (x_axis, state_axis, loss_axis):
         axis.grid(alpha=0.3)
         axis.legend(fontsize=8)
+    training = (
+        f"{args.gradient_steps} gradient steps of {args.batch_size}"
+        if args.patience is None
+        else f"batches of {args.batch_size}, each model until its held-out loss stopped improving"
+        f" (patience {args.patience} x {args.eval_every} steps)"
+    )
+    fig.suptitle(f"{args.env}: {n_validation} validation episodes of PPO checkpoints; the same network, {training}")
     fig.tight_layout()
     save_figure_atomic(fig, path)
 
