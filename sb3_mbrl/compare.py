@@ -444,7 +444,7 @@ def plot(runs: dict[str, list[Run]], path: Path, env_id: str, episode_window: in
         n_evals = min(len(run.eval_steps) for run in seeds)
         steps = seeds[0].eval_steps[:n_evals]
         returns = np.stack([run.eval_returns[:n_evals] for run in seeds])
-        label = f"{algo} (mean of {len(seeds)} seeds)"
+        label = f"{algo} (mean of {len(seeds)} seeds)" if len(seeds) > 1 else f"{algo} (1 seed)"
         by_steps.plot(
             steps, returns.mean(axis=0), "o-", color=f"C{index}", markersize=3, label=label
         )  # one eval: a dot
