@@ -170,16 +170,21 @@ def test_warm_start_and_shift_keep_shapes(name):
 def test_icem_warm_start_carries_its_mean_and_elites():
     horizon = 8
     optimum = th.linspace(-0.9, 0.9, horizon + 1).reshape(1, 1, horizon + 1, 1)
-    score = quadratic_score(optimum[:, :, 1:])
+    # scored on the steps the previous timestep planned (the shifted plans' last step is a fresh draw): the carried
+    # elite scores 0, the maximum, and no sampled plan can reach it, whatever the draws
+    target = optimum[:, :, 1:horizon]
+    score = lambda plans: -((plans[:, :, :-1] - target) ** 2).sum(dim=(-2, -1))  # noqa: E731
     planner = ICEMPlanner(horizon, 1, n_candidates=10, n_elites=4, n_iterations=1)
     # the previous timestep's best elite is the optimum one step earlier: shifted, it is the optimum now
     previous = th.cat([th.zeros(1, 1, horizon, 1), optimum[:, :, :horizon].expand(1, 4, horizon, 1)], dim=1)
     shifted = planner.shift(previous, th.Generator().manual_seed(0))
     assert th.equal(shifted[:, 0, -1], th.zeros(1, 1))  # the mean plan's new last step is 0
-    action, _ = planner.optimize(score, 1, warm_start=shifted)
-    assert th.allclose(action, optimum[0, 0, 1])
-    cold, _ = planner.optimize(score, 1, warm_start=shifted, warm_start_mask=th.tensor([False]))
-    assert not th.allclose(cold, optimum[0, 0, 1])
+    for seed in range(5):
+        action, _ = planner.optimize(score, 1, warm_start=shifted, generator=th.Generator().manual_seed(seed))
+        assert th.equal(action, optimum[:, 0, 1])  # (n_envs, act_dim)
+        cold_start = dict(warm_start=shifted, warm_start_mask=th.tensor([False]))
+        cold, _ = planner.optimize(score, 1, **cold_start, generator=th.Generator().manual_seed(seed))
+        assert not th.allclose(cold, optimum[0, 0, 1])
 
 
 @pytest.mark.parametrize("name", ["icem", "random_shooting"])
