@@ -170,10 +170,12 @@ def test_warm_start_and_shift_keep_shapes(name):
 def test_icem_warm_start_carries_its_mean_and_elites():
     horizon = 8
     optimum = th.linspace(-0.9, 0.9, horizon + 1).reshape(1, 1, horizon + 1, 1)
+
     # scored on the steps the previous timestep planned (the shifted plans' last step is a fresh draw): the carried
     # elite scores 0, the maximum, and no sampled plan can reach it, whatever the draws
-    target = optimum[:, :, 1:horizon]
-    score = lambda plans: -((plans[:, :, :-1] - target) ** 2).sum(dim=(-2, -1))  # noqa: E731
+    def score(plans):
+        return quadratic_score(optimum[:, :, 1:horizon])(plans[:, :, :-1])
+
     planner = ICEMPlanner(horizon, 1, n_candidates=10, n_elites=4, n_iterations=1)
     # the previous timestep's best elite is the optimum one step earlier: shifted, it is the optimum now
     previous = th.cat([th.zeros(1, 1, horizon, 1), optimum[:, :, :horizon].expand(1, 4, horizon, 1)], dim=1)
