@@ -351,6 +351,19 @@ def test_compare_reports_the_value_guided_actor_alone_on_the_same_protocol(tmp_p
     assert json.loads(kept.read_text())["actor_return"] == recorded  # kept with the run's small results
 
 
+def test_kept_compare_runs_under_results_are_not_git_ignored():
+    # a study of many sittings resumes from a fresh clone only if its kept runs are committed: .gitignore's runs/
+    # (TensorBoard folders) must not hide results/<study>/runs/
+    root = Path(__file__).resolve().parents[1]
+    if shutil.which("git") is None or not (root / ".git").exists():
+        pytest.skip("not a git checkout")
+    kept = "results/paper_scale/compare_Swimmer-v5_1M/runs/pcpmpc_seed0/evaluations.csv"
+    check = subprocess.run(["git", "check-ignore", "-q", "--no-index", kept], cwd=root)
+    assert check.returncode == 1, f"{kept} is git-ignored"
+    tensorboard = subprocess.run(["git", "check-ignore", "-q", "--no-index", "runs/tb/events"], cwd=root)
+    assert tensorboard.returncode == 0  # a TensorBoard folder named runs/ at the top stays out of git
+
+
 def test_compare_entries_are_algos_shipped_variants_or_labelled_files(tmp_path):
     from sb3_mbrl.compare import Entry, parse_entry
 
