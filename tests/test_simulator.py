@@ -263,6 +263,25 @@ def test_simulation_stability_flags_the_step_that_breaks_the_simulator():
     assert not env.step(env.action_space.sample())[4]["simulation_unstable"]
 
 
+def test_sweep_draws_cells_of_other_planner_settings_as_their_own_lines():
+    icem = {"env": "Swimmer-v5", "planner": "icem", "evaluations_per_step": 599, "unstable_step": None}
+    settings = {"noise_beta": 2.0, "init_std": 0.5}
+    cells = [
+        {**icem, "horizon": 200, "return": 154.8, "planner_settings": settings},
+        {**icem, "horizon": 150, "return": 170.0, "planner_settings": {**settings, "init_std": 1.0}},
+        {**icem, "horizon": 200, "return": 180.0, "planner_settings": {**settings, "init_std": 1.0}},
+        {**icem, "planner": "cem", "horizon": 200, "return": 150.0, "planner_settings": {}},
+    ]
+    summary = horizon_sweep.summarize(cells)["Swimmer-v5"]
+    assert summary == {  # never the mean of init_std 0.5 and 1.0 at H=200
+        "cem, 599 evals/step": {200: (150.0, 150.0, 150.0)},
+        "icem, 599 evals/step, init_std=0.5": {200: (154.8, 154.8, 154.8)},
+        "icem, 599 evals/step, init_std=1.0": {150: (170.0, 170.0, 170.0), 200: (180.0, 180.0, 180.0)},
+    }
+    same = [cell for cell in cells if cell["planner_settings"].get("init_std") == 1.0]
+    assert list(horizon_sweep.summarize(same)["Swimmer-v5"]) == ["icem, 599 evals/step"]
+
+
 def test_sweep_leaves_out_cells_whose_simulation_went_unstable(tmp_path):
     argv = ["--env", "Swimmer-v5", "--horizons", "4", "--episode-steps", "3", "--threads", "1", "--out", str(tmp_path)]
     (cell,) = horizon_sweep.main(argv)

@@ -323,23 +323,39 @@ def unstable(cell: dict[str, Any]) -> bool:
     return cell["unstable_step"] not in (None, "unknown")
 
 
-def series_label(cell: dict[str, Any], by: str) -> str:
-    """What a line of the figure holds fixed: the planner and, ``by`` horizon, its budget; ``by`` budget, H."""
+def varying_settings(cells: list[dict[str, Any]]) -> list[str]:
+    """The planner settings (``planner_settings``' keys) whose values differ among ``cells``."""
+    seen: dict[str, set] = {}
+    for cell in cells:
+        settings = cell.get("planner_settings")
+        for key, value in (settings if isinstance(settings, dict) else {}).items():
+            seen.setdefault(key, set()).add(value)
+    return sorted(key for key, values in seen.items() if len(values) > 1)
+
+
+def series_label(cell: dict[str, Any], by: str, varying: list[str] = ()) -> str:
+    """What a line of the figure holds fixed: the planner and, ``by`` horizon, its budget; ``by`` budget, H; and the
+    ``varying`` planner settings (``varying_settings``), so that cells of other settings are never averaged."""
     fixed = f"{cell['evaluations_per_step']} evals/step" if by == "horizon" else f"H={cell['horizon']}"
-    return f"{cell['planner']}, {fixed}"
+    settings = cell.get("planner_settings")
+    settings = settings if isinstance(settings, dict) else {}
+    named = "".join(f", {key}={settings[key]}" for key in varying if key in settings)
+    return f"{cell['planner']}, {fixed}{named}"
 
 
 def summarize(
     cells: list[dict[str, Any]], by: str = "horizon"
 ) -> dict[str, dict[str, dict[int, tuple[float, float, float]]]]:
-    """env -> line (planner and budget, or planner and H) -> horizon (or budget) -> (mean, min, max) over seeds; a
-    cell whose executed simulation went unstable is left out (its return means nothing)."""
+    """env -> line (planner and budget, or planner and H, and the planner settings that differ among the cells) ->
+    horizon (or budget) -> (mean, min, max) over seeds; a cell whose executed simulation went unstable is left out (its
+    return means nothing)."""
     x_field = "horizon" if by == "horizon" else "evaluations_per_step"
+    varying = varying_settings(cells)
     table: dict[str, dict[str, dict[int, list[float]]]] = {}
     for cell in cells:
         if unstable(cell):
             continue
-        line = table.setdefault(cell["env"], {}).setdefault(series_label(cell, by), {})
+        line = table.setdefault(cell["env"], {}).setdefault(series_label(cell, by, varying), {})
         line.setdefault(cell[x_field], []).append(cell["return"])
     return {
         env: {
