@@ -26,6 +26,7 @@ import json
 import pickle
 import textwrap
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -323,22 +324,26 @@ def unstable(cell: dict[str, Any]) -> bool:
     return cell["unstable_step"] not in (None, "unknown")
 
 
+def _planner_settings(cell: dict[str, Any]) -> dict[str, Any]:
+    """A cell's ``planner_settings`` (empty for CEM and for cells from before they were recorded)."""
+    settings = cell.get("planner_settings")
+    return settings if isinstance(settings, dict) else {}
+
+
 def varying_settings(cells: list[dict[str, Any]]) -> list[str]:
     """The planner settings (``planner_settings``' keys) whose values differ among ``cells``."""
     seen: dict[str, set] = {}
     for cell in cells:
-        settings = cell.get("planner_settings")
-        for key, value in (settings if isinstance(settings, dict) else {}).items():
+        for key, value in _planner_settings(cell).items():
             seen.setdefault(key, set()).add(value)
     return sorted(key for key, values in seen.items() if len(values) > 1)
 
 
-def series_label(cell: dict[str, Any], by: str, varying: list[str] = ()) -> str:
+def series_label(cell: dict[str, Any], by: str, varying: Sequence[str] = ()) -> str:
     """What a line of the figure holds fixed: the planner and, ``by`` horizon, its budget; ``by`` budget, H; and the
     ``varying`` planner settings (``varying_settings``), so that cells of other settings are never averaged."""
     fixed = f"{cell['evaluations_per_step']} evals/step" if by == "horizon" else f"H={cell['horizon']}"
-    settings = cell.get("planner_settings")
-    settings = settings if isinstance(settings, dict) else {}
+    settings = _planner_settings(cell)
     named = "".join(f", {key}={settings[key]}" for key in varying if key in settings)
     return f"{cell['planner']}, {fixed}{named}"
 
