@@ -31,9 +31,10 @@ A value-guided MPC run (``pcpmpc_value``, ``terminal_value="sac"`` / ``"td3"``) 
 evaluated at the end on the same protocol (``model.actor_model``, no planning), in its own table of ``compare.md``.
 
 Every finished run's small results (its evaluations as ``evaluations.csv``, the training episodes' ``monitor.csv``
-files, ``wall_clock.json``) are kept in ``--out``/runs/<entry>_seed<k>/, a few KB each, to commit beside ``compare.md``
-(``results/**/runs/`` is not git-ignored): a later rerun without the ``-f`` folder, a fresh clone included, reuses
-them (a study that takes several sittings trains only what is missing) and ``--report`` draws them.
+files, ``wall_clock.json``) are kept in ``--out``/runs/<entry>_seed<k>/ as soon as it finishes, a few KB each, to
+commit beside ``compare.md`` (``results/**/runs/`` is not git-ignored): a later rerun without the ``-f`` folder, a
+fresh clone included, reuses them (a study that takes several sittings trains only what is missing) and ``--report``
+draws them.
 """
 
 import argparse
@@ -523,6 +524,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def keep(folder: Path | None, label: str, seed: int, args: argparse.Namespace) -> None:
+    """Keep the small results of the finished zoo run in ``folder`` in ``--out`` (already kept ones: nothing)."""
+    if folder is not None and not kept(folder):
+        add_actor_return(folder, args.env, seed, args)
+        keep_results(folder, results_dir(args.out, label, seed))
+
+
 def main(argv: list[str] | None = None) -> list[dict]:
     args = parse_args(argv)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
@@ -539,14 +547,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 train, todo, args.resources, describe=lambda job: f"{job[0].label} seed {job[1]}", shared={"args": args}
             ):
                 folders[(entry.label, seed)] = folder
+                keep(folder, entry.label, seed, args)  # now: a compare stopped later loses none of its finished runs
         except TasksFailed as error:  # the finished runs are still drawn
             failed = error
         if failed is not None and not any(folders.values()):
             raise SystemExit(str(failed))
-    for (label, seed), folder in folders.items():
-        if folder is not None and not kept(folder):  # a zoo folder: its small results are kept in --out
-            add_actor_return(folder, args.env, seed, args)
-            keep_results(folder, results_dir(args.out, label, seed))
+    for (label, seed), folder in folders.items():  # runs reused from -f, finished by an earlier compare
+        keep(folder, label, seed, args)
     runs = {
         entry.label: [load_run(folders[(entry.label, seed)]) for seed in seeds if folders[(entry.label, seed)]]
         for entry in args.entries

@@ -140,3 +140,29 @@ def test_compare_does_not_train_again_a_run_that_finished_meanwhile(tmp_path, ca
     assert compare.train((args.entries[0], 0), args) == folder
     assert "pcpmpc seed 0: reusing" in capsys.readouterr().out
     assert (folder / "Swimmer-v5.zip").read_bytes() == b"the other process's model"
+
+
+def test_compare_keeps_each_run_when_it_finishes_so_a_stopped_compare_loses_none(tmp_path, monkeypatch, capsys):
+    from sb3_mbrl import compare
+
+    (tmp_path / "conf").mkdir()
+    (tmp_path / "conf" / "ppo.yml").write_text(yaml.safe_dump({"Swimmer-v5": TINY_PPO}))
+    argv = ["--env", "Swimmer-v5", "--algos", "ppo", "--n-timesteps", "64", "--seeds", "2", "--eval-freq", "64"]
+    argv += ["--eval-episodes", "1", *EPISODES, "-f", str(tmp_path / "logs"), "--out", str(tmp_path / "out")]
+    argv += ["--conf-dir", str(tmp_path / "conf")]
+    train = compare.train
+
+    def stopped_during_seed_1(job, args):
+        if job[1] == 1:
+            raise KeyboardInterrupt  # the session ends while seed 1 trains
+        return train(job, args)
+
+    monkeypatch.setattr(compare, "train", stopped_during_seed_1)
+    with pytest.raises(KeyboardInterrupt):
+        compare.main(argv)
+    runs = tmp_path / "out" / "runs"
+    assert compare.kept(runs / "ppo_seed0") and not (runs / "ppo_seed1").exists()
+    # a fresh checkout (no -f folder) still has seed 0 to draw
+    shutil.rmtree(tmp_path / "logs")
+    rows = compare.main([*argv, "--report"])
+    assert [(row["algo"], row["seeds"], row["env_steps"]) for row in rows] == [("ppo", 1, 64)]
