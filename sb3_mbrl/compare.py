@@ -31,10 +31,10 @@ A value-guided MPC run (``pcpmpc_value``, ``terminal_value="sac"`` / ``"td3"``) 
 evaluated at the end on the same protocol (``model.actor_model``, no planning), in its own table of ``compare.md``.
 
 Every finished run's small results (its evaluations as ``evaluations.csv``, the training episodes' ``monitor.csv``
-files, ``wall_clock.json``) are kept in ``--out``/runs/<entry>_seed<k>/ as soon as it finishes, a few KB each, to
-commit beside ``compare.md`` (``results/**/runs/`` is not git-ignored, but for PPO's, remade in minutes): a later rerun without the ``-f`` folder, a
-fresh clone included, reuses them (a study that takes several sittings trains only what is missing) and ``--report``
-draws them.
+files, ``wall_clock.json``) are kept in ``--out``/runs/<entry>_seed<k>/ as soon as it finishes, a few KB each, to commit
+beside ``compare.md`` (``results/**/runs/`` is not git-ignored, but for PPO's, remade in minutes): a later rerun without
+the ``-f`` folder, a fresh clone included, reuses them (a study that takes several sittings trains only what is missing)
+and ``--report`` draws them.
 """
 
 import argparse
