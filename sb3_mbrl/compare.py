@@ -32,7 +32,8 @@ evaluated at the end on the same protocol (``model.actor_model``, no planning), 
 
 Every finished run's small results (its evaluations as ``evaluations.csv``, the training episodes' ``monitor.csv``
 files, ``wall_clock.json``) are kept in ``--out``/runs/<entry>_seed<k>/ as soon as it finishes, a few KB each, to commit
-beside ``compare.md`` (``results/**/runs/`` is not git-ignored, but for PPO's, remade in minutes): a later rerun without
+beside ``compare.md`` (``results/**/runs/`` is not git-ignored, but for PPO's, remade in minutes, and the monitor logs,
+whose training-episode lines a fresh clone's ``--report`` leaves out of the wall-clock panel): a later rerun without
 the ``-f`` folder, a fresh clone included, reuses them (a study that takes several sittings trains only what is missing)
 and ``--report`` draws them.
 """
@@ -319,7 +320,7 @@ class Run:
 
 def load_run(folder: Path) -> Run:
     """The zoo's ``evaluations.npz`` (or its kept ``evaluations.csv``) and ``*.monitor.csv`` (read with SB3's
-    readers, as ``rl_zoo3.plots`` does)."""
+    readers, as ``rl_zoo3.plots`` does; none: no training episodes, the run still in the tables and eval curves)."""
     if (folder / "evaluations.npz").exists():
         evaluations = np.load(folder / "evaluations.npz")
         eval_steps, eval_returns = evaluations["timesteps"], evaluations["results"].mean(axis=1)
@@ -328,8 +329,12 @@ def load_run(folder: Path) -> Run:
         return_columns = [name for name in table.dtype.names if name.startswith("return_")]
         eval_steps = table["timesteps"].astype(np.int64)
         eval_returns = np.stack([table[name] for name in return_columns], axis=1).mean(axis=1)
-    monitor = load_results(str(folder))
-    hours, _ = ts2xy(monitor, X_WALLTIME)
+    if any(folder.glob("*monitor.csv")):
+        monitor = load_results(str(folder))
+        hours, _ = ts2xy(monitor, X_WALLTIME)
+        train_returns = monitor["r"].to_numpy()
+    else:  # a kept run from a fresh clone: its monitor.csv files are git-ignored, its evaluations are not
+        hours, train_returns = np.zeros(0), np.zeros(0)
     record = json.loads((folder / "wall_clock.json").read_text())
     return Run(
         eval_steps=eval_steps,
@@ -338,7 +343,7 @@ def load_run(folder: Path) -> Run:
         costs=record.get("costs", {}),
         actor_return=record.get("actor_return"),
         train_minutes=np.asarray(hours) * 60,
-        train_returns=monitor["r"].to_numpy(),
+        train_returns=train_returns,
     )
 
 
