@@ -351,17 +351,27 @@ def test_compare_reports_the_value_guided_actor_alone_on_the_same_protocol(tmp_p
     assert json.loads(kept.read_text())["actor_return"] == recorded  # kept with the run's small results
 
 
-def test_kept_compare_runs_under_results_are_not_git_ignored():
-    # a study of many sittings resumes from a fresh clone only if its kept runs are committed: .gitignore's runs/
-    # (TensorBoard folders) must not hide results/<study>/runs/
+def test_git_ignore_keeps_compare_results_and_drops_generated_runs():
+    # what .gitignore commits of a compare study: the MPC runs' small results under results/<study>/runs/ (resumable
+    # from a fresh clone), compare.md/png everywhere; what it keeps local: the 1M study's runs, PPO's runs, SB3's
+    # monitor logs, TensorBoard folders named runs/
     root = Path(__file__).resolve().parents[1]
     if shutil.which("git") is None or not (root / ".git").exists():
         pytest.skip("not a git checkout")
-    kept = "results/paper_scale/compare_Swimmer-v5_1M/runs/pcpmpc_seed0/evaluations.csv"
-    check = subprocess.run(["git", "check-ignore", "-q", "--no-index", kept], cwd=root)
-    assert check.returncode == 1, f"{kept} is git-ignored"
-    tensorboard = subprocess.run(["git", "check-ignore", "-q", "--no-index", "runs/tb/events"], cwd=root)
-    assert tensorboard.returncode == 0  # a TensorBoard folder named runs/ at the top stays out of git
+
+    def ignored(path: str) -> bool:
+        check = subprocess.run(["git", "check-ignore", "-q", "--no-index", path], check=False, cwd=root)
+        assert check.returncode in (0, 1), check
+        return check.returncode == 0
+
+    assert not ignored("results/compare_study/runs/pcpmpc_seed0/evaluations.csv")
+    assert not ignored("results/compare_study/runs/pcpmpc_seed0/wall_clock.json")
+    assert not ignored("results/paper_scale/compare_HalfCheetah-v5_1M/compare.md")
+    assert not ignored("results/paper_scale/compare_HalfCheetah-v5_1M/compare.png")
+    assert ignored("results/paper_scale/compare_HalfCheetah-v5_1M/runs/pcpmpc_seed0/evaluations.csv")
+    assert ignored("results/compare_study/runs/ppo_seed0/evaluations.csv")
+    assert ignored("results/compare_study/runs/pcpmpc_seed0/0.monitor.csv")
+    assert ignored("runs/tb/events")
 
 
 def test_compare_entries_are_algos_shipped_variants_or_labelled_files(tmp_path):
