@@ -47,6 +47,8 @@ def read_table(path: Path) -> dict[int, dict[int, float]]:
 def common_mean(curves: dict[int, dict[int, float]]) -> tuple[np.ndarray, np.ndarray]:
     """The mean over seeds at the env steps every seed evaluated: ``(n_common,)`` steps and returns."""
     steps = sorted(set.intersection(*(set(points) for points in curves.values())))
+    if not steps:
+        raise ValueError(f"seeds {sorted(curves)} have no env steps at which all of them evaluated")
     return np.array(steps), np.array([np.mean([points[step] for points in curves.values()]) for step in steps])
 
 
@@ -57,10 +59,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--references", nargs="*", default=DEFAULT_REFERENCES, help="published returns to draw")
     parser.add_argument("--out", type=Path, required=True, help="the PNG to write")
     args = parser.parse_args(argv)
+    for item in args.tables:
+        label, _, path = item.partition("=")
+        if not label or not path:
+            raise SystemExit(f"--tables: expected LABEL=path.csv, got {item!r}")
     args.tables = [(label, Path(path)) for label, _, path in (item.partition("=") for item in args.tables)]
-    for label, path in args.tables:
-        if not label or not path.name:
-            raise SystemExit(f"--tables: expected LABEL=path.csv, got {label}={path}")
     known = reference_lines(args.env)
     unknown = [name for name in args.references if name not in known]
     if unknown:
@@ -86,7 +89,7 @@ def main(argv: list[str] | None = None) -> None:
         ax.axhline(known[name], linestyle=":", color=f"C{index + len(args.tables)}", linewidth=1.2, label=name)
     ax.set(
         xlabel="env steps",
-        ylabel="eval return (deterministic, 5 episodes)",
+        ylabel="eval return (mean of deterministic episodes)",
         title=f"{args.env}: thin lines one seed each, thick the mean where all seeds evaluated",
     )
     ax.grid(alpha=0.3)
