@@ -8,7 +8,7 @@ highest run is drawn (earlier runs of a seed are a record, not a curve).
     python benchmarks/evaluation_curves.py --env HalfCheetah-v5 \\
         --tables "value-guided PCPMPC=results/paper_scale/compare_HalfCheetah-v5_1M/pcpmpc_value_evaluations.csv" \\
                  "PCPMPC=results/paper_scale/compare_HalfCheetah-v5_1M/pcpmpc_evaluations.csv" \\
-                 "PPO=results/paper_scale/compare_HalfCheetah-v5_1M/ppo_evaluations.csv" \\
+                 "PPO, EPYC=results/paper_scale/compare_HalfCheetah-v5_1M/ppo_evaluations.csv" \\
         --out results/paper_scale/compare_HalfCheetah-v5_1M/evaluations.png
 """
 
@@ -59,11 +59,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--references", nargs="*", default=DEFAULT_REFERENCES, help="published returns to draw")
     parser.add_argument("--out", type=Path, required=True, help="the PNG to write")
     args = parser.parse_args(argv)
+    tables = []
     for item in args.tables:
         label, _, path = item.partition("=")
         if not label or not path:
             raise SystemExit(f"--tables: expected LABEL=path.csv, got {item!r}")
-    args.tables = [(label, Path(path)) for label, _, path in (item.partition("=") for item in args.tables)]
+        tables.append((label, Path(path)))
+    args.tables = tables
     known = reference_lines(args.env)
     unknown = [name for name in args.references if name not in known]
     if unknown:
