@@ -256,19 +256,38 @@ def read_costs(tb_folder: Path) -> dict[str, float]:
     return costs
 
 
+def saved_test_env(folder: Path, env_id: str, n_envs: int, seed: int):
+    """
+    ``n_envs`` evaluation envs of the finished zoo run in ``folder`` (``<log folder>/<algo>/<env>_<k>``), made as the
+    zoo's ``enjoy`` makes them: the run's saved env settings and VecNormalize statistics.
+    """
+    import yaml
+    from rl_zoo3.utils import create_test_env, get_saved_hyperparams
+
+    stats_path = folder / env_id
+    hyperparams, stats = get_saved_hyperparams(str(stats_path), test_mode=True)
+    saved_args = yaml.load((stats_path / "args.yml").read_text(), Loader=yaml.UnsafeLoader)
+    return create_test_env(
+        env_id,
+        n_envs=n_envs,
+        stats_path=stats,
+        seed=seed,
+        should_render=False,
+        hyperparams=hyperparams,
+        env_kwargs=saved_args.get("env_kwargs") or {},
+    )
+
+
 def actor_return(folder: Path, env_id: str, seed: int, args: argparse.Namespace) -> float | None:
     """
     The return of a value-guided MPC run's learned actor alone (``model.actor_model``: its SAC / TD3 policy, no
-    planning) on the compare protocol: ``--eval-episodes`` deterministic episodes on ``--n-eval-envs`` envs, made as
-    the zoo's ``enjoy`` makes them (the run's saved env settings and VecNormalize statistics). None for a run without
-    an actor (any other algo).
+    planning) on the compare protocol: ``--eval-episodes`` deterministic episodes on ``--n-eval-envs`` envs
+    (``saved_test_env``). None for a run without an actor (any other algo).
     """
     algo = folder.parent.name
     if algo not in MPC_ALGOS:
         return None
     import torch
-    import yaml
-    from rl_zoo3.utils import create_test_env, get_saved_hyperparams
     from stable_baselines3.common.evaluation import evaluate_policy
 
     threads = torch.get_num_threads()
@@ -277,18 +296,7 @@ def actor_return(folder: Path, env_id: str, seed: int, args: argparse.Namespace)
         model = MPC_ALGOS[algo].load(folder / f"{env_id}.zip", device="cpu")
         if model.actor_model is None:
             return None
-        stats_path = folder / env_id
-        hyperparams, stats = get_saved_hyperparams(str(stats_path), test_mode=True)
-        saved_args = yaml.load((stats_path / "args.yml").read_text(), Loader=yaml.UnsafeLoader)
-        env = create_test_env(
-            env_id,
-            n_envs=args.n_eval_envs,
-            stats_path=stats,
-            seed=seed,
-            should_render=False,
-            hyperparams=hyperparams,
-            env_kwargs=saved_args.get("env_kwargs") or {},
-        )
+        env = saved_test_env(folder, env_id, args.n_eval_envs, seed)
         try:
             mean, _ = evaluate_policy(model.actor_model, env, n_eval_episodes=args.eval_episodes, deterministic=True)
         finally:
