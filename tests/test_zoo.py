@@ -1,5 +1,6 @@
 """The rl-zoo3 harness: sb3_mbrl.train / enjoy are the zoo's own commands with PCPMPC registered."""
 
+import csv
 import json
 import os
 import shutil
@@ -349,6 +350,22 @@ def test_compare_reports_the_value_guided_actor_alone_on_the_same_protocol(tmp_p
     assert f"| pcpmpc_value | 1 | {expected:.1f} ± 0.0 |" in (tmp_path / "out" / "compare.md").read_text()
     kept = tmp_path / "out" / "runs" / "pcpmpc_value_seed1" / "wall_clock.json"
     assert json.loads(kept.read_text())["actor_return"] == recorded  # kept with the run's small results
+
+    # benchmarks/actor_regularization.py on the same run: the planner at the lambda it trained with (0) is the final
+    # model's own evaluation on the same envs, the actor alone the harness's number (lambda's effect on the planner:
+    # test_values.py)
+    planner_envs = make_vec_env("Swimmer-v5", n_envs=2, seed=1, env_kwargs={"max_episode_steps": 30})
+    planner, _ = evaluate_policy(PCPMPC.load(run / "Swimmer-v5.zip", device="cpu"), planner_envs, 2, deterministic=True)
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "actor_regularization.py"
+    command = [sys.executable, str(script), "--env", "Swimmer-v5", "-f", str(tmp_path / "logs"), "--seeds", "1"]
+    command += ["--lambdas", "0", "1000", "--eval-episodes", "2", "--out", str(tmp_path / "lambdas")]
+    subprocess.run(command, check=True, capture_output=True, env={**os.environ, "CUDA_VISIBLE_DEVICES": ""})
+    with open(tmp_path / "lambdas" / "actor_regularization.csv") as file:
+        returns = {row["setting"]: float(row["mean_return"]) for row in csv.DictReader(file)}
+    assert returns["planner, lambda 0"] == pytest.approx(planner, abs=0.05)
+    assert returns["actor alone"] == pytest.approx(expected, abs=0.05)
+    assert set(returns) == {"planner, lambda 0", "planner, lambda 1000", "actor alone"}
+    assert (tmp_path / "lambdas" / "actor_regularization.png").stat().st_size > 0
 
 
 def test_git_ignore_keeps_compare_results_and_drops_generated_runs():
