@@ -8,7 +8,7 @@ actor are the run's; only the planner's objective changes. Writes ``actor_regula
 return) and ``actor_regularization.png`` to ``--out`` (``--replot`` redraws the figure from that CSV).
 
     python benchmarks/actor_regularization.py --env HalfCheetah-v5 -f logs/compare_hc_1m --seeds 1 2 \
-        --lambdas 10 30 100 300 1000 --out results/paper_scale/compare_HalfCheetah-v5_1M
+        --lambdas 0 3 10 30 100 300 1000 --out results/paper_scale/compare_HalfCheetah-v5_1M
 """
 
 import argparse
@@ -53,7 +53,6 @@ def read_rows(path: Path) -> list[dict]:
 
 def draw(rows: list[dict], path: Path, env_id: str, n_episodes: int) -> None:
     """Mean return against the planner's lambda, one line per seed, its actor alone dashed."""
-
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
