@@ -5,7 +5,9 @@ lambda x the mean squared distance of its first action from the actor's) to each
 planner on the compare protocol (``--eval-episodes`` deterministic episodes on the run's saved test envs, one per
 episode), then the actor alone (``model.actor_model``, no planning). Nothing is trained: the model, its value and its
 actor are the run's; only the planner's objective changes. Writes ``actor_regularization.csv`` (each episode's
-return) and ``actor_regularization.png`` to ``--out`` (``--replot`` redraws the figure from that CSV).
+return) and ``actor_regularization.png`` to ``--out`` (``--replot`` redraws the figure from that CSV). ``--model``
+evaluates another model of one seed's run instead of its final one (a checkpoint's ``model.zip``), ``--name`` the
+files' name.
 
     python benchmarks/actor_regularization.py --env HalfCheetah-v5 -f logs/compare_hc_1m --seeds 1 2 \
         --lambdas 0 3 10 30 100 300 1000 --out results/paper_scale/compare_HalfCheetah-v5_1M
@@ -89,13 +91,15 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+")
     parser.add_argument("--lambdas", type=float, nargs="+")
     parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--model", type=Path, help="a model of the (one) seed's run to evaluate instead of its final")
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--name", default="actor_regularization", help="the CSV's and PNG's name in --out")
     parser.add_argument("--replot", action="store_true", help="evaluate nothing: redraw --out's CSV")
     args = parser.parse_args()
     if args.replot:
         draw(
-            read_rows(args.out / "actor_regularization.csv"),
-            args.out / "actor_regularization.png",
+            read_rows(args.out / f"{args.name}.csv"),
+            args.out / f"{args.name}.png",
             args.env,
             args.eval_episodes,
         )
@@ -105,14 +109,18 @@ def main() -> None:
         parser.error(f"give {', '.join('--' + name.replace('_', '-') for name in missing)} (or --replot)")
     if any(value < 0 for value in args.lambdas):
         parser.error(f"--lambdas must be >= 0, got {args.lambdas}")
+    if args.model is not None and len(args.seeds) != 1:
+        parser.error(f"--model is one seed's model: give one --seeds, got {args.seeds}")
     th.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     for seed in args.seeds:
         folder = run_dir(args.log_folder, args.algo, args.env, seed)
-        if not finished(folder, args.env):
-            raise SystemExit(f"{folder}: no finished run (its final model and wall_clock.json)")
-        model = MPC_ALGOS[args.algo].load(folder / f"{args.env}.zip", device="cpu")
+        if args.model is None and not finished(folder, args.env):
+            raise SystemExit(f"{folder}: no finished run (its final model and wall_clock.json); or give --model")
+        if not (folder / args.env).is_dir():
+            raise SystemExit(f"{folder}: no zoo run (its {args.env}/ settings folder)")
+        model = MPC_ALGOS[args.algo].load(args.model or folder / f"{args.env}.zip", device="cpu")
         if model.actor_model is None:
             raise SystemExit(f"{folder}: not a value-guided run with an actor (terminal_value 'sac' or 'td3')")
         trained = model.policy.actor_regularization
@@ -139,8 +147,8 @@ def main() -> None:
                 f"({rows[-1]['episode_returns']})",
                 flush=True,
             )
-    write_rows(args.out / "actor_regularization.csv", rows)
-    draw(rows, args.out / "actor_regularization.png", args.env, args.eval_episodes)
+    write_rows(args.out / f"{args.name}.csv", rows)
+    draw(rows, args.out / f"{args.name}.png", args.env, args.eval_episodes)
 
 
 if __name__ == "__main__":

@@ -366,6 +366,14 @@ def test_compare_reports_the_value_guided_actor_alone_on_the_same_protocol(tmp_p
     assert returns["actor alone"] == pytest.approx(expected, abs=0.05)
     assert set(returns) == {"planner, lambda 0", "planner, lambda 1000", "actor alone"}
     assert (tmp_path / "lambdas" / "actor_regularization.png").stat().st_size > 0
+    # --model: another model of the run (here a copy of the final one, as of a checkpoint), under --name
+    shutil.copy(run / "Swimmer-v5.zip", tmp_path / "copy.zip")
+    command.remove("1000")
+    command += ["--model", str(tmp_path / "copy.zip"), "--name", "copy"]
+    subprocess.run(command, check=True, capture_output=True, env={**os.environ, "CUDA_VISIBLE_DEVICES": ""})
+    with open(tmp_path / "lambdas" / "copy.csv") as file:
+        copied = {row["setting"]: float(row["mean_return"]) for row in csv.DictReader(file)}
+    assert copied == {"planner, lambda 0": returns["planner, lambda 0"], "actor alone": returns["actor alone"]}
 
 
 def test_git_ignore_keeps_compare_results_and_drops_generated_runs():
