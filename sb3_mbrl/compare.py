@@ -258,8 +258,8 @@ def read_costs(tb_folder: Path) -> dict[str, float]:
 
 def saved_test_env(folder: Path, env_id: str, n_envs: int, seed: int):
     """
-    ``n_envs`` evaluation envs of the finished zoo run in ``folder`` (``<log folder>/<algo>/<env>_<k>``), made as the
-    zoo's ``enjoy`` makes them: the run's saved env settings and VecNormalize statistics.
+    ``n_envs`` evaluation envs of the zoo run in ``folder`` (``<log folder>/<algo>/<env>_<k>``, finished or not), made
+    as the zoo's ``enjoy`` makes them: the run's saved env settings and VecNormalize statistics, seeded from ``seed``.
     """
     import yaml
     from rl_zoo3.utils import create_test_env, get_saved_hyperparams
