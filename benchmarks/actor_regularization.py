@@ -20,26 +20,13 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.evaluation import evaluate_policy
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_rows
 
 from sb3_mbrl.common.files import save_figure_atomic
-from sb3_mbrl.compare import finished, run_dir, saved_test_env
+from sb3_mbrl.compare import finished, run_dir, saved_env_returns
 from sb3_mbrl.zoo import MPC_ALGOS
-
-
-def evaluate(model, folder: Path, env_id: str, seed: int, n_episodes: int) -> list[float]:
-    """Each episode's return of ``model`` (an MPC model or its actor) on the run's test envs."""
-    env = saved_test_env(folder, env_id, n_episodes, seed)
-    try:
-        returns, _ = evaluate_policy(
-            model, env, n_eval_episodes=n_episodes, deterministic=True, return_episode_rewards=True
-        )
-    finally:
-        env.close()
-    return [float(value) for value in returns]
 
 
 def read_rows(path: Path) -> list[dict]:
@@ -76,7 +63,7 @@ def draw(rows: list[dict], path: Path, env_id: str, n_episodes: int) -> None:
     ax.set_xlim(-0.3, 1.5 * max(row["actor_regularization"] or 0.0 for row in rows))
     ax.set_xlabel("actor_regularization (lambda) at evaluation")
     ax.set_ylabel(f"mean return, {n_episodes} episodes")
-    ax.set_title(f"{env_id}: one finished run per seed, {rows[0]['env_steps']:,} env steps")
+    ax.set_title(f"{env_id}: one run per seed, {rows[0]['env_steps']:,} env steps")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     save_figure_atomic(fig, path)
@@ -126,11 +113,11 @@ def main() -> None:
         trained = model.policy.actor_regularization
         settings = [(f"planner, lambda {value:g}", value) for value in args.lambdas] + [("actor alone", None)]
         for setting, value in settings:
-            if value is None:
-                returns = evaluate(model.actor_model, folder, args.env, seed, args.eval_episodes)
-            else:
+            if value is not None:
                 model.policy.actor_regularization = value
-                returns = evaluate(model, folder, args.env, seed, args.eval_episodes)
+            acting = model.actor_model if value is None else model
+            # one env per episode, as the compare protocol's --n-eval-envs default
+            returns = saved_env_returns(acting, folder, args.env, args.eval_episodes, args.eval_episodes, seed)
             rows.append(
                 {
                     "seed": seed,

@@ -278,6 +278,20 @@ def saved_test_env(folder: Path, env_id: str, n_envs: int, seed: int):
     )
 
 
+def saved_env_returns(model, folder: Path, env_id: str, n_envs: int, n_episodes: int, seed: int) -> list[float]:
+    """Each of ``n_episodes`` deterministic episodes' return of ``model`` (any SB3 model) on ``saved_test_env``."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    env = saved_test_env(folder, env_id, n_envs, seed)
+    try:
+        returns, _ = evaluate_policy(
+            model, env, n_eval_episodes=n_episodes, deterministic=True, return_episode_rewards=True
+        )
+    finally:
+        env.close()
+    return [float(value) for value in returns]
+
+
 def actor_return(folder: Path, env_id: str, seed: int, args: argparse.Namespace) -> float | None:
     """
     The return of a value-guided MPC run's learned actor alone (``model.actor_model``: its SAC / TD3 policy, no
@@ -288,7 +302,6 @@ def actor_return(folder: Path, env_id: str, seed: int, args: argparse.Namespace)
     if algo not in MPC_ALGOS:
         return None
     import torch
-    from stable_baselines3.common.evaluation import evaluate_policy
 
     threads = torch.get_num_threads()
     torch.set_num_threads(args.resources.cpus_per_task)
@@ -296,12 +309,8 @@ def actor_return(folder: Path, env_id: str, seed: int, args: argparse.Namespace)
         model = MPC_ALGOS[algo].load(folder / f"{env_id}.zip", device="cpu")
         if model.actor_model is None:
             return None
-        env = saved_test_env(folder, env_id, args.n_eval_envs, seed)
-        try:
-            mean, _ = evaluate_policy(model.actor_model, env, n_eval_episodes=args.eval_episodes, deterministic=True)
-        finally:
-            env.close()
-        return float(mean)
+        returns = saved_env_returns(model.actor_model, folder, env_id, args.n_eval_envs, args.eval_episodes, seed)
+        return float(np.mean(returns))
     finally:
         torch.set_num_threads(threads)
 
