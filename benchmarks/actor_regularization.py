@@ -7,10 +7,13 @@ episode), then the actor alone (``model.actor_model``, no planning). Nothing is 
 actor are the run's; only the planner's objective changes. Writes ``actor_regularization.csv`` (each episode's
 return) and ``actor_regularization.png`` to ``--out`` (``--replot`` redraws the figure from that CSV). ``--model``
 evaluates another model of one seed's run instead of its final one (a checkpoint's ``model.zip``), ``--name`` the
-files' name.
+files' name; ``--series`` draws such CSVs of one seed's checkpoints over training (each setting's return against env
+steps) into ``--name``.png.
 
     python benchmarks/actor_regularization.py --env HalfCheetah-v5 -f logs/compare_hc_1m --seeds 1 2 \
         --lambdas 0 3 10 30 100 300 1000 --out results/paper_scale/compare_HalfCheetah-v5_1M
+    python benchmarks/actor_regularization.py --env HalfCheetah-v5 --out results/paper_scale/compare_HalfCheetah-v5_1M \
+        --series actor_regularization_seed0_50k actor_regularization_seed0_100k --name actor_regularization_seed0
 """
 
 import argparse
@@ -70,6 +73,31 @@ def draw(rows: list[dict], path: Path, env_id: str, n_episodes: int) -> None:
     print(f"wrote {path}")
 
 
+def draw_series(rows: list[dict], path: Path, env_id: str, n_episodes: int) -> None:
+    """One seed's checkpoints: each setting's mean return against env steps (the actor alone dashed)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for index, setting in enumerate(dict.fromkeys(row["setting"] for row in rows)):
+        mine = sorted((row for row in rows if row["setting"] == setting), key=lambda row: row["env_steps"])
+        value = mine[0]["actor_regularization"]
+        if value == "":
+            style, color, label = "s--", "black", "actor alone"
+        else:
+            trained = " (trained with)" if value == mine[0]["trained_with"] else ""
+            style, color, label = "o-", f"C{index}", f"planner, lambda {value:g}{trained}"
+        ax.plot(
+            [row["env_steps"] for row in mine], [row["mean_return"] for row in mine], style, color=color, label=label
+        )
+    ax.set_xlabel("env steps (the run's checkpoint)")
+    ax.set_ylabel(f"mean return, {n_episodes} episodes")
+    ax.set_title(f"{env_id}: seed {rows[0]['seed']}'s checkpoints at other lambdas")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save_figure_atomic(fig, path)
+    print(f"wrote {path}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", required=True)
@@ -82,7 +110,24 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--name", default="actor_regularization", help="the CSV's and PNG's name in --out")
     parser.add_argument("--replot", action="store_true", help="evaluate nothing: redraw --out's CSV")
+    parser.add_argument(
+        "--series",
+        nargs="+",
+        metavar="NAME",
+        help="evaluate nothing: draw these CSVs in --out (one seed's checkpoints)",
+    )
     args = parser.parse_args()
+    if args.series:
+        paths = [args.out / f"{name}.csv" for name in args.series]
+        missing = [str(path) for path in paths if not path.is_file()]
+        if missing:
+            parser.error(f"--series: no such CSV in --out: {', '.join(missing)}")
+        rows = [row for path in paths for row in read_rows(path)]
+        seeds = sorted({row["seed"] for row in rows})
+        if len(seeds) != 1:
+            parser.error(f"--series draws one seed's checkpoints, these CSVs hold seeds {seeds}")
+        draw_series(rows, args.out / f"{args.name}.png", args.env, args.eval_episodes)
+        return
     if args.replot:
         draw(
             read_rows(args.out / f"{args.name}.csv"),
