@@ -8,12 +8,13 @@ actor are the run's; only the planner's objective changes. Writes ``actor_regula
 return) and ``actor_regularization.png`` to ``--out`` (``--replot`` redraws the figure from that CSV). ``--model``
 evaluates another model of one seed's run instead of its final one (a checkpoint's ``model.zip``), ``--name`` the
 files' name; ``--series`` draws such CSVs of one seed's checkpoints over training (each setting's return against env
-steps) into ``--name``.png.
+steps) into ``--out``/``--name``.png.
 
     python benchmarks/actor_regularization.py --env HalfCheetah-v5 -f logs/compare_hc_1m --seeds 1 2 \
         --lambdas 0 3 10 30 100 300 1000 --out results/paper_scale/compare_HalfCheetah-v5_1M
     python benchmarks/actor_regularization.py --env HalfCheetah-v5 --out results/paper_scale/compare_HalfCheetah-v5_1M \
-        --series actor_regularization_seed0_50k actor_regularization_seed0_100k --name actor_regularization_seed0
+        --series results/paper_scale/compare_HalfCheetah-v5_1M/actor_regularization_seed0_*k.csv \
+        --name actor_regularization_seed0
 """
 
 import argparse
@@ -113,16 +114,16 @@ def main() -> None:
     parser.add_argument(
         "--series",
         nargs="+",
-        metavar="NAME",
-        help="evaluate nothing: draw these CSVs in --out (one seed's checkpoints)",
+        type=Path,
+        metavar="CSV",
+        help="evaluate nothing: draw these CSVs (one seed's checkpoints)",
     )
     args = parser.parse_args()
     if args.series:
-        paths = [args.out / f"{name}.csv" for name in args.series]
-        missing = [str(path) for path in paths if not path.is_file()]
+        missing = [str(path) for path in args.series if not path.is_file()]
         if missing:
-            parser.error(f"--series: no such CSV in --out: {', '.join(missing)}")
-        rows = [row for path in paths for row in read_rows(path)]
+            parser.error(f"--series: no such CSV: {', '.join(missing)}")
+        rows = [row for path in args.series for row in read_rows(path)]
         seeds = sorted({row["seed"] for row in rows})
         if len(seeds) != 1:
             parser.error(f"--series draws one seed's checkpoints, these CSVs hold seeds {seeds}")

@@ -376,9 +376,10 @@ def test_compare_reports_the_value_guided_actor_alone_on_the_same_protocol(tmp_p
     assert copied == {"planner, lambda 0": returns["planner, lambda 0"], "actor alone": returns["actor alone"]}
     # --series: such CSVs of one seed's models drawn over training; a CSV that is not there is named in the error
     series = [sys.executable, str(script), "--env", "Swimmer-v5", "--out", str(tmp_path / "lambdas")]
-    subprocess.run(series + ["--series", "actor_regularization", "copy", "--name", "series"], check=True)
+    csvs = [str(tmp_path / "lambdas" / name) for name in ("actor_regularization.csv", "copy.csv")]
+    subprocess.run(series + ["--series", *csvs, "--name", "series"], check=True)
     assert (tmp_path / "lambdas" / "series.png").stat().st_size > 0
-    failed = subprocess.run(series + ["--series", "copy", "absent"], check=False, capture_output=True, text=True)
+    failed = subprocess.run(series + ["--series", csvs[1], "absent.csv"], check=False, capture_output=True, text=True)
     assert failed.returncode == 2 and "absent.csv" in failed.stderr
 
 
