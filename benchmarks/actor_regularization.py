@@ -44,6 +44,17 @@ def read_rows(path: Path) -> list[dict]:
     return rows
 
 
+def finish(fig, ax, path: Path, xlabel: str, title: str, n_episodes: int) -> None:
+    """Label, legend and grid the figure, and write it to ``path`` (atomically)."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(f"mean return, {n_episodes} episodes")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save_figure_atomic(fig, path)
+    print(f"wrote {path}")
+
+
 def draw(rows: list[dict], path: Path, env_id: str, n_episodes: int) -> None:
     """Mean return against the planner's lambda, one line per seed, its actor alone dashed."""
     import matplotlib.pyplot as plt
@@ -65,13 +76,8 @@ def draw(rows: list[dict], path: Path, env_id: str, n_episodes: int) -> None:
     ax.axvline(rows[0]["trained_with"], color="gray", linestyle=":", label="lambda trained with")
     ax.set_xscale("symlog", linthresh=1.0)  # lambda 0 included
     ax.set_xlim(-0.3, 1.5 * max(row["actor_regularization"] or 0.0 for row in rows))
-    ax.set_xlabel("actor_regularization (lambda) at evaluation")
-    ax.set_ylabel(f"mean return, {n_episodes} episodes")
-    ax.set_title(f"{env_id}: one run per seed, {rows[0]['env_steps']:,} env steps")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    save_figure_atomic(fig, path)
-    print(f"wrote {path}")
+    title = f"{env_id}: one run per seed, {rows[0]['env_steps']:,} env steps"
+    finish(fig, ax, path, "actor_regularization (lambda) at evaluation", title, n_episodes)
 
 
 def draw_series(rows: list[dict], path: Path, env_id: str, n_episodes: int) -> None:
@@ -90,13 +96,8 @@ def draw_series(rows: list[dict], path: Path, env_id: str, n_episodes: int) -> N
         ax.plot(
             [row["env_steps"] for row in mine], [row["mean_return"] for row in mine], style, color=color, label=label
         )
-    ax.set_xlabel("env steps (the run's checkpoint)")
-    ax.set_ylabel(f"mean return, {n_episodes} episodes")
-    ax.set_title(f"{env_id}: seed {rows[0]['seed']}'s checkpoints at other lambdas")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    save_figure_atomic(fig, path)
-    print(f"wrote {path}")
+    title = f"{env_id}: seed {rows[0]['seed']}'s checkpoints at other lambdas"
+    finish(fig, ax, path, "env steps (the run's checkpoint)", title, n_episodes)
 
 
 def main() -> None:
