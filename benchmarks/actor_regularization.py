@@ -111,8 +111,9 @@ def main() -> None:
     parser.add_argument("--model", type=Path, help="a model of the (one) seed's run to evaluate instead of its final")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--name", default="actor_regularization", help="the CSV's and PNG's name in --out")
-    parser.add_argument("--replot", action="store_true", help="evaluate nothing: redraw --out's CSV")
-    parser.add_argument(
+    drawing = parser.add_mutually_exclusive_group()  # the two ways to draw without evaluating
+    drawing.add_argument("--replot", action="store_true", help="evaluate nothing: redraw --out's CSV")
+    drawing.add_argument(
         "--series",
         nargs="+",
         type=Path,
