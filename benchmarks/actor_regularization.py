@@ -141,7 +141,9 @@ def main() -> None:
         return
     missing = [name for name in ("log_folder", "seeds", "lambdas") if not getattr(args, name)]
     if missing:
-        parser.error(f"give {', '.join('--' + name.replace('_', '-') for name in missing)} (or --replot)")
+        parser.error(
+            f"give {', '.join('--' + name.replace('_', '-') for name in missing)} (or --replot or --series to draw only)"
+        )
     if any(value < 0 for value in args.lambdas):
         parser.error(f"--lambdas must be >= 0, got {args.lambdas}")
     if args.model is not None and len(args.seeds) != 1:
