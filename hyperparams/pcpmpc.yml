@@ -22,7 +22,7 @@ Swimmer-v5:
   horizon: 100
 
 # the learning curve (docs: results/learning_curves): 552.2 at 100k env steps, best 804.7 at 50k (seed 0; with the paper's CEM: 383.9,
-# best 403.5); sb3_mbrl.compare (with CEM, before issue 10): 400.4 +- 29.4 (seeds 0-2)
+# best 403.5); sb3_mbrl.compare (with the paper's CEM, before this entry took iCEM): 400.4 +- 29.4 (seeds 0-2)
 HalfCheetah-v5:
   policy: 'MlpPolicy'
   n_timesteps: !!float 1e5
