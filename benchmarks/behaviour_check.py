@@ -7,11 +7,12 @@ envs were given and the predictor's parameters, and compare two such records.
     python benchmarks/behaviour_check.py run --out /tmp/after.npz                          # the new code
     python benchmarks/behaviour_check.py compare /tmp/before.npz /tmp/after.npz
 
-169a209 is the last commit before the redesign of issue 9; the patch switches only its random policy to the torch
-draws of the planner's sampler, which the redesign made (same distribution C, another random stream).
+169a209 is the last commit before the MPC redesign (e95a2d5: the ``MPCAlgorithm`` base, predictors and planners behind
+interfaces); the patch switches only its random policy to the torch draws of the planner's sampler, which the redesign
+made (same distribution C, another random stream).
 
-The hyperparameters are spelled out (the package defaults of issue 4: R=50, H=100, 3x256 SELU, N=50, K=5, 3 rounds,
-M=4), so that a change of the defaults does not change what is checked. ``--package-defaults`` checks the
+The hyperparameters are spelled out (the package defaults before that redesign: R=50, H=100, 3x256 SELU, N=50, K=5,
+3 rounds, M=4), so that a change of the defaults does not change what is checked. ``--package-defaults`` checks the
 algorithm's defaults of the day instead (``--algo pets`` for PETS), with the same script run against both trees:
 
     PYTHONPATH=/tmp/before python benchmarks/behaviour_check.py run --package-defaults --algo pets --out /tmp/b.npz
