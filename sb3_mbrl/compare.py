@@ -34,10 +34,8 @@ Every finished run's small results (its evaluations as ``evaluations.csv``, the 
 files, ``wall_clock.json``) are kept in ``--out``/runs/<entry>_seed<k>/ as soon as it finishes, a few KB each, to commit
 beside ``compare.md`` (``results/**/runs/`` is not git-ignored, but for PPO's, remade in minutes, and the monitor logs,
 whose training-episode lines a fresh clone's ``--report`` leaves out of the wall-clock panel, and the long studies'
-runs, which stay local: ``results/paper_scale/*/runs/``, ``results/compare_halfcheetah_100k_pets/runs/`` and
-``results/compare_swimmer_fig7_200k/runs/``, listed in ``.gitignore``): a later rerun without the ``-f`` folder, a
-fresh clone included, reuses them (a study that takes several sittings trains only what is missing) and ``--report``
-draws them.
+runs folders that ``.gitignore`` lists, which stay local): a later rerun without the ``-f`` folder, a fresh clone
+included, reuses them (a study that takes several sittings trains only what is missing) and ``--report`` draws them.
 """
 
 import argparse
