@@ -1,9 +1,8 @@
 # PCPMPC on Swimmer-v5 to 1M env steps planned by iCEM, for `python -m sb3_mbrl.compare --algos
 # "pcpmpc-icem=pcpmpc:benchmarks/conf/pcpmpc_1m_icem/pcpmpc.yml"`: benchmarks/conf/pcpmpc_1m/pcpmpc.yml's Swimmer entry
 # (R=50, H=100, per-step fits) with iCEM instead of the paper's CEM, at the same budget of 150 model evaluations per
-# step (N=59: 59 + 47 + 37 fresh plans, 2 kept elites per iteration and the mean plan) and the settings of the
-# learning-curve study (noise_beta=2, init_std=1; docs: results/learning_curves), where iCEM was behind CEM to 80k env
-# steps and ahead of it from 100k: the configuration that study named for longer runs.
+# step (N=59, as hyperparams/pcpmpc.yml's HalfCheetah entry) and the settings that the learning-curve study named for
+# longer runs (noise_beta=2, init_std=1; docs: results/learning_curves).
 
 Swimmer-v5:
   policy: 'MlpPolicy'
