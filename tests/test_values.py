@@ -243,9 +243,15 @@ def test_learned_value_is_trained_used_and_saved_with_everything_it_learned(term
             assert str(saved) == str(loaded.get_parameters()[name])
     if terminal_value == "sac":
         assert th.equal(model.value_learner.model.log_ent_coef, loaded.value_learner.model.log_ent_coef)
-    # the loaded model trains on
+    # the loaded learner counts on from the saved one's gradient steps (TD3's delayed actor updates keep their phase)
+    n_updates = model.value_learner.n_updates
+    assert n_updates > 0 and loaded.value_learner.n_updates == n_updates
+    # the loaded model trains on, with D
+    model.save_replay_buffer(tmp_path / "dataset")
+    loaded.load_replay_buffer(tmp_path / "dataset")
     loaded.set_env(point_mass())
     loaded.learn(60, reset_num_timesteps=False)
+    assert loaded.value_learner.n_updates > n_updates
 
 
 @pytest.mark.parametrize("terminal_value", ["sac", "td"])

@@ -235,6 +235,8 @@ class MPCAlgorithm(BaseAlgorithm):
         self.actor_regularization = actor_regularization
         # D's transitions ever added when the value was last trained (it trains on what came since)
         self._transitions_at_last_value_fit = 0
+        # the value learner's gradient steps so far, saved with the model (the learner itself is rebuilt at load)
+        self._value_n_updates = 0
         # wall-clock of the current learn() by part (planning, env steps, fits, the value's training): time/<part>_s
         self._seconds = dict.fromkeys(TIME_PARTS, 0.0)
 
@@ -296,6 +298,7 @@ class MPCAlgorithm(BaseAlgorithm):
         self._transitions_at_last_value_fit = added
         if gradient_steps > 0:
             self.value_learner.train(gradient_steps, self.logger)
+            self._value_n_updates = self.value_learner.n_updates
         return gradient_steps
 
     @th.no_grad()
@@ -371,6 +374,8 @@ class MPCAlgorithm(BaseAlgorithm):
                 self.seed,
                 self.value_kwargs,
             )
+            # a loaded model's learner counts on from the saved model's (TD3's actor updates keep their phase)
+            self.value_learner.n_updates = self._value_n_updates
             value_class, value_class_kwargs = self.value_learner.value_function_spec()
             has_actor = value_class.has_actor
             policy_kwargs.update(

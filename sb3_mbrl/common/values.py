@@ -164,6 +164,8 @@ class ValueLearner(ABC):
 
     # sequences or transitions per gradient step
     batch_size: int
+    # gradient steps so far (the MPC algorithm saves it, so that a loaded learner counts on)
+    n_updates: int
 
     def __init__(self, gamma: float):
         self.gamma = check_float("gamma", gamma, below=1.0)
@@ -248,6 +250,15 @@ class ActorCriticLearner(ValueLearner):
         self.model.train(gradient_steps, self.model.batch_size)
         self.value_function.ready = True
 
+    @property
+    def n_updates(self) -> int:
+        return self.model._n_updates
+
+    @n_updates.setter
+    def n_updates(self, value: int) -> None:
+        # TD3 updates its actor and target networks when _n_updates is a multiple of policy_delay
+        self.model._n_updates = value
+
     def torch_save_params(self) -> tuple[list[str], list[str]]:
         # the policy (actor, critics, target critics) is saved as part of the MPC policy
         state_dicts, variables = self.model._get_torch_save_params()
@@ -296,7 +307,7 @@ class TDValueLearner(ValueLearner):
         self.rng = np.random.default_rng(seed)
         self.buffer: TrajectoryBuffer | None = None
         self.optimizer: th.optim.Optimizer | None = None
-        self._n_updates = 0
+        self.n_updates = 0
 
     def value_function_spec(self) -> tuple[type[TerminalValue], dict[str, Any]]:
         return StateValue, {"obs_dim": self.obs_dim, "net_arch": self.net_arch, "activation_fn": self.activation_fn}
@@ -338,10 +349,10 @@ class TDValueLearner(ValueLearner):
             self.optimizer.step()
             polyak_update(value.net.parameters(), value.target_net.parameters(), self.tau)
             losses.append(loss.item())
-        self._n_updates += gradient_steps
+        self.n_updates += gradient_steps
         value.ready = True
         logger.record("value/loss", float(np.mean(losses)))
-        logger.record("value/n_updates", self._n_updates, exclude="tensorboard")
+        logger.record("value/n_updates", self.n_updates, exclude="tensorboard")
 
     def torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["optimizer"], []
