@@ -7,6 +7,9 @@ The zoo's ``ExperimentManager`` with resumable runs, for ``python -m sb3_mbrl.tr
   folder, up to ``-n`` env steps in all: its ``evaluations.npz``, monitor files and TensorBoard curves go on where the
   checkpoint left them.
 
+``SIGUSR1`` to the training process (``kill -USR1 <pid>``, printed at the start) writes a checkpoint at the next env
+step, so that a job about to be stopped resumes from there; training goes on until the job is stopped.
+
 A resumed run is the same experiment but not bit for bit the run it would have been: the episodes that were under
 way at the checkpoint start again, and the random streams start again from the seed.
 """
@@ -130,6 +133,10 @@ class ResumableExperimentManager(ExperimentManager):
                 kwargs["log_interval"] = None
             if self.callbacks:
                 kwargs["callback"] = self.callbacks
+            for callback in self.callbacks:
+                # calls (vec env steps) counted on from the checkpoint: a run resumed from one taken between
+                # evaluations (on SIGUSR1) still evaluates and checkpoints at the env steps of one uninterrupted run
+                callback.n_calls = model.num_timesteps // self.n_envs
             try:
                 model.learn(remaining, **kwargs)
             except KeyboardInterrupt:  # as the zoo: the model is saved when interrupted

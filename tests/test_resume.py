@@ -62,6 +62,45 @@ def test_a_resumed_run_goes_on_from_its_checkpoint_with_the_same_record(tmp_path
     assert monitor["t"].is_monotonic_increasing and monitor["t"].max() < 120
 
 
+# a training job that is asked for a checkpoint (SIGUSR1) at env step `at` and is killed at `killed_at`
+STOPPED_JOB = """
+import os, signal
+from stable_baselines3.common.callbacks import BaseCallback
+
+class StoppedJob(BaseCallback):
+    def __init__(self, at, killed_at):
+        super().__init__()
+        self.at, self.killed_at = at, killed_at
+
+    def _on_step(self):
+        if self.num_timesteps == self.at:
+            os.kill(os.getpid(), signal.SIGUSR1)
+        if self.num_timesteps >= self.killed_at:
+            os._exit(3)
+        return True
+"""
+
+
+def test_sigusr1_checkpoints_between_evaluations_and_the_resumed_run_keeps_their_steps(tmp_path):
+    (tmp_path / "stopped_job.py").write_text(STOPPED_JOB)  # importable: the zoo runs in tmp_path
+    job = {**TINY_PCPMPC, "callback": [{"stopped_job.StoppedJob": {"at": 96, "killed_at": 112}}]}
+    (tmp_path / "conf.yml").write_text(yaml.safe_dump({"Swimmer-v5": job}))
+    saves = ["--checkpoint-freq", "64", "--save-replay-buffer"]
+    killed = train(tmp_path, "pcpmpc", 256, *saves, succeed=False)
+    assert killed.returncode == 3 and "kill -USR1" in killed.stdout
+    run = tmp_path / "logs" / "pcpmpc" / "Swimmer-v5_1"
+    checkpoint = read_checkpoint(run)
+    assert checkpoint["num_timesteps"] == 96 and checkpoint["evaluations"]["timesteps"] == [64]
+    first = dict(np.load(run / "evaluations.npz"))
+
+    (tmp_path / "conf.yml").write_text(yaml.safe_dump({"Swimmer-v5": TINY_PCPMPC}))
+    train(tmp_path, "pcpmpc", 256, *saves, "--resume")
+    evaluations = np.load(run / "evaluations.npz")
+    assert evaluations["timesteps"].tolist() == [64, 128, 192, 256]  # the env steps of one uninterrupted run
+    np.testing.assert_array_equal(evaluations["results"][:1], first["results"][:1])
+    assert read_checkpoint(run)["num_timesteps"] == 256
+
+
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
     (tmp_path / "conf.yml").write_text(yaml.safe_dump({"Swimmer-v5": TINY_PCPMPC}))
     nothing = train(tmp_path, "pcpmpc", 128, "--resume", succeed=False)

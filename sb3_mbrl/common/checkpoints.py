@@ -5,12 +5,16 @@ Resumable training: one checkpoint a run continues from after it was stopped (a 
 ``<run>/checkpoints/<env steps>/``: the model (``model.zip``), the data it learns from (the MPC algorithms' trajectory
 dataset D or an off-policy replay buffer, ``replay_buffer.pkl``), VecNormalize's statistics, and in
 ``<run>/checkpoints/latest.json`` the env steps, the wall-clock spent so far and the evaluation record up to then.
-``sb3_mbrl.train --resume`` continues from it (``sb3_mbrl.experiment.ResumableExperimentManager``).
+``SIGUSR1`` to the training process (``kill -USR1 <pid>``) writes one at the next env step, between the periodic
+ones, for a job about to be stopped to resume from there. ``sb3_mbrl.train --resume`` continues from it
+(``sb3_mbrl.experiment.ResumableExperimentManager``).
 """
 
 import json
 import os
 import shutil
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -62,9 +66,9 @@ def read_checkpoint(run: Path) -> dict[str, Any] | None:
 class ResumableCheckpointCallback(BaseCallback):
     """
     Keep the latest checkpoint of a run, every ``save_freq`` calls (env steps / n_envs, as SB3's
-    ``CheckpointCallback``), in ``save_path/checkpoints/``. Each is written to a temporary folder renamed into place
-    and ``latest.json`` is replaced last, then the older checkpoints are removed: an interrupted save leaves the
-    previous checkpoint whole.
+    ``CheckpointCallback``), and at the next call after the process receives ``SIGUSR1`` (training goes on), in
+    ``save_path/checkpoints/``. Each is written to a temporary folder renamed into place and ``latest.json`` is
+    replaced last, then the older checkpoints are removed: an interrupted save leaves the previous checkpoint whole.
 
     :param save_freq: calls of the callback between checkpoints
     :param save_path: the run's folder
@@ -95,14 +99,31 @@ class ResumableCheckpointCallback(BaseCallback):
         self.run_settings = dict(run_settings or {})
         self.vec_normalize_path = vec_normalize_path
         self._start = time.perf_counter()
+        self._requested = False  # a checkpoint asked for by SIGUSR1, written at the next call
+        self._previous_handler: Any = None
 
     def _init_callback(self) -> None:
         self._start = time.perf_counter()
+        # signal handlers can only be set from the main thread (not in a Ray worker's thread, for instance)
+        if hasattr(signal, "SIGUSR1") and threading.current_thread() is threading.main_thread():
+            self._previous_handler = signal.signal(signal.SIGUSR1, self._request_checkpoint)
+            if self.verbose > 0:
+                every = self.save_freq * self.training_env.num_envs
+                print(f"A checkpoint every {every} env steps, and at the next one after: kill -USR1 {os.getpid()}")
+
+    def _request_checkpoint(self, signum: int, frame: Any) -> None:
+        self._requested = True
 
     def _on_step(self) -> bool:
-        if self.n_calls % self.save_freq == 0:
+        if self.n_calls % self.save_freq == 0 or self._requested:
+            self._requested = False
             self.save()
         return True
+
+    def _on_training_end(self) -> None:
+        if self._previous_handler is not None:
+            signal.signal(signal.SIGUSR1, self._previous_handler)
+            self._previous_handler = None
 
     def save(self) -> Path:
         """Write a checkpoint at the current env step; returns its folder."""
