@@ -11,7 +11,8 @@ The zoo's ``ExperimentManager`` with resumable runs, for ``python -m sb3_mbrl.tr
 step, so that a job about to be stopped resumes from there; training goes on until the job is stopped.
 
 A resumed run is the same experiment but not bit for bit the run it would have been: the episodes that were under
-way at the checkpoint start again, and the random streams start again from the seed.
+way at the checkpoint start again (the checkpoint's D keeps their steps so far, as truncated episodes), and the
+random streams start again from the seed.
 """
 
 import argparse

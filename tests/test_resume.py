@@ -8,7 +8,7 @@ import pytest
 import yaml
 from stable_baselines3.common.monitor import load_results
 
-from sb3_mbrl.common.checkpoints import LATEST, ResumableCheckpointCallback, read_checkpoint
+from sb3_mbrl.common.checkpoints import LATEST, REPLAY_BUFFER, ResumableCheckpointCallback, read_checkpoint
 from tests.test_zoo import TINY_PCPMPC, zoo
 
 EPISODES = ["--env-kwargs", "max_episode_steps:32"]
@@ -131,6 +131,23 @@ def test_an_interrupted_checkpoint_leaves_the_previous_one_whole(tmp_path):
     assert read_checkpoint(tmp_path) == good  # latest.json still names the last whole checkpoint
     assert PPO.load(good["folder"] / "model.zip").num_timesteps == 32
     assert sorted(path.name for path in (tmp_path / "checkpoints").iterdir()) == [".48.tmp", "32", LATEST]
+
+
+def test_a_checkpoint_keeps_the_episodes_under_way_in_its_dataset(tmp_path):
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    from tests.test_sb3_contract import make_model
+
+    model = make_model("pcpmpc")  # 20-step episodes, one env
+    callback = ResumableCheckpointCallback(save_freq=50, save_path=tmp_path, run_settings={"eval_freq": 50})
+    model.learn(60, callback=callback)
+    dataset = load_from_pkl(read_checkpoint(tmp_path)["folder"] / REPLAY_BUFFER)
+    # every env step up to the checkpoint at 50: two whole episodes and the third's first 10 steps, truncated there
+    assert [len(actions) for _, actions, _ in dataset.episodes] == [20, 20, 10] and not any(dataset.terminated)
+    np.testing.assert_array_equal(dataset.episodes[2][1], model.replay_buffer.episodes[2][1][:10])
+    assert dataset.n_transitions_added == 50
+    # D itself went on with that episode whole: it holds the 60 env steps once
+    assert [len(actions) for _, actions, _ in model.replay_buffer.episodes] == [20, 20, 20]
 
 
 def test_compare_continues_an_unfinished_run_from_its_checkpoint(tmp_path, capsys):

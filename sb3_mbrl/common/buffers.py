@@ -1,5 +1,6 @@
 """Trajectory dataset D of Algorithm 1: whole episodes, sampled as training windows."""
 
+import copy
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -147,6 +148,18 @@ class TrajectoryBuffer:
             self.is_validation.pop(0)
             self.terminated.pop(0)
         self._flat_cache.clear()
+
+    def with_episodes(self, episodes: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> "TrajectoryBuffer":
+        """
+        A copy of D with ``episodes`` (states, actions, rewards each, as ``add_episode``'s) added as truncated
+        episodes; D itself is unchanged. The copy shares D's episode arrays, which are never written in place.
+        """
+        dataset = copy.copy(self)
+        dataset.episodes, dataset.is_validation = list(self.episodes), list(self.is_validation)
+        dataset.terminated, dataset._flat_cache = list(self.terminated), {}
+        for states, actions, rewards in episodes:
+            dataset.add_episode(states, actions, rewards)
+        return dataset
 
     def _flat(self, validation: bool) -> _FlatSplit:
         if validation not in self._flat_cache:

@@ -621,9 +621,13 @@ class MPCAlgorithm(BaseAlgorithm):
         self._plan_state = None
         self._last_episode_starts = np.ones(self.n_envs, dtype=bool)
 
+    def _open_segments(self) -> list[tuple[list, list, list]]:
+        """The episodes under way so far: (states, actions, rewards) of each env's."""
+        return [(episode["states"], episode["actions"], episode["rewards"]) for episode in self._open_episodes or []]
+
     def _close_open_episodes(self) -> None:
-        for episode in self._open_episodes or []:
-            self.replay_buffer.add_episode(episode["states"], episode["actions"], episode["rewards"])
+        for states, actions, rewards in self._open_segments():
+            self.replay_buffer.add_episode(states, actions, rewards)
         if self._last_obs is not None:
             # the envs go on from their current observations as fresh segments
             self._open_episodes = [_open_episode(obs) for obs in np.asarray(self._last_obs)]
@@ -697,13 +701,16 @@ class MPCAlgorithm(BaseAlgorithm):
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
         """
         Save the trajectory dataset D (``.pkl``), so that training can resume where it stopped: to a path
-        atomically (an interrupted save leaves the previous file intact), or into an open binary file.
+        atomically (an interrupted save leaves the previous file intact), or into an open binary file. Saved during
+        ``learn`` (a checkpoint), it holds the episodes under way too, as truncated episodes (what ``learn`` makes of
+        them at its end): a run resumed from it starts its episodes again and loses none of their transitions.
         """
+        dataset = self.replay_buffer.with_episodes(self._open_segments()) if self._open_episodes else self.replay_buffer
         if isinstance(path, io.BufferedIOBase):
-            return save_to_pkl(path, self.replay_buffer, self.verbose)
+            return save_to_pkl(path, dataset, self.verbose)
         final = _with_suffix(path, "pkl")
         temporary = final.with_name(f".{final.name}.{os.getpid()}.tmp")
-        save_to_pkl(temporary, self.replay_buffer, self.verbose)
+        save_to_pkl(temporary, dataset, self.verbose)
         os.replace(temporary, final)
 
     def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
