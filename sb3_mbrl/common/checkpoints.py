@@ -108,8 +108,8 @@ class ResumableCheckpointCallback(BaseCallback):
         if hasattr(signal, "SIGUSR1") and threading.current_thread() is threading.main_thread():
             self._previous_handler = signal.signal(signal.SIGUSR1, self._request_checkpoint)
             if self.verbose > 0:
-                every = self.save_freq * self.training_env.num_envs
-                print(f"A checkpoint every {every} env steps, and at the next one after: kill -USR1 {os.getpid()}")
+                every, pid = self.save_freq * self.training_env.num_envs, os.getpid()
+                print(f"A checkpoint every {every} env steps, and at the next env step after: kill -USR1 {pid}")
 
     def _request_checkpoint(self, signum: int, frame: Any) -> None:
         self._requested = True
