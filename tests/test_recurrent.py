@@ -160,3 +160,21 @@ def test_rnn_plans_with_every_planner(planner):
     action, _ = model.predict(observation, deterministic=True)
     assert action.shape == (2,) and np.abs(action).max() <= 1.0
     np.testing.assert_array_equal(model.predict(observation, deterministic=True)[0], action)
+
+
+def test_an_epoch_of_transitions_is_bptt_steps_times_fewer_sequences_than_an_epoch_of_starts():
+    buffer = rotation_buffer(n_episodes=3)  # 100-step episodes, 2 of them for training: 200 sequence starts
+    starts = RecurrentPredictor(2, 1, bptt_steps=30, curriculum_updates=0, **toy_settings())
+    transitions = RecurrentPredictor(
+        2, 1, bptt_steps=30, curriculum_updates=0, epoch_size="transitions", **toy_settings()
+    )
+    assert starts.n_training_samples(buffer) == buffer.n_windows(1) == 200
+    assert transitions.n_training_samples(buffer) == 7  # ceil(200 / 30): 210 predicted steps
+    transitions.curriculum_updates, transitions.n_updates = 10, 5  # L = 1 + floor(29 * 0.5) = 15
+    assert transitions.sequence_length == 15 and transitions.n_training_samples(buffer) == 14
+    # the normalisers see the same windows whatever the epoch
+    for rnn in (starts, transitions):
+        rnn.fit_normalizers(buffer, np.random.default_rng(0))
+    th.testing.assert_close(starts.target_normalizer.std, transitions.target_normalizer.std, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="epoch_size must be 'starts' or 'transitions', got 'windows'"):
+        RecurrentPredictor(2, 1, epoch_size="windows")

@@ -442,7 +442,7 @@ def test_project_mpc_entries_build_their_planner():
     from sb3_mbrl.zoo import model_kwargs
 
     files = {"pcpmpc.yml": PCPMPC, "pcpmpc-paper.yml": PCPMPC, "pets.yml": PETS, "pets-paper.yml": PETS}
-    files.update({"pcpmpc-acp.yml": PCPMPC, "pcpmpc-rnn.yml": PCPMPC})
+    files.update({"pcpmpc-acp.yml": PCPMPC, "pcpmpc-rnn.yml": PCPMPC, "pcpmpc-rnn-tbptt.yml": PCPMPC})
     for name, algorithm in files.items():
         entries = yaml.safe_load((hyperparams_dir() / name).read_text())
         for env_id, entry in entries.items():
@@ -450,8 +450,10 @@ def test_project_mpc_entries_build_their_planner():
             model = algorithm("Swimmer-v5" if env_id == "default" else env_id, **kwargs)
             assert model.planner_class is PLANNERS[entry.get("planner", "cem")], (name, env_id)
             assert model.predictor_class is PREDICTORS[entry.get("predictor", "pe_pcp" if algorithm is PETS else "pcp")]
-            if name in ("pcpmpc-acp.yml", "pcpmpc-rnn.yml"):
+            if name in ("pcpmpc-acp.yml", "pcpmpc-rnn.yml", "pcpmpc-rnn-tbptt.yml"):
                 assert model.predictor.plan_range == 1, (name, env_id)
+            if name.startswith("pcpmpc-rnn"):
+                assert model.predictor.epoch_size == ("transitions" if "tbptt" in name else "starts"), (name, env_id)
             planner_kwargs = kwargs.get("policy_kwargs", {}).get("planner_kwargs", {})
             for key, value in planner_kwargs.items():
                 assert getattr(model.planner, key) == value, (name, env_id, key)
@@ -463,6 +465,16 @@ def test_the_1m_configuration_is_pcpmpc_yml_with_the_long_run_fit_schedule():
     for env_id, entry in yaml.safe_load(long_run.read_text()).items():
         assert entry.pop("fit_schedule") == "per_step" and entry.pop("n_timesteps") == 1e6
         assert entry == {key: value for key, value in project[env_id].items() if key != "n_timesteps"}, env_id
+
+
+def test_the_truncated_bptt_rnn_is_pcpmpc_rnn_yml_with_epochs_of_transitions():
+    rnn = yaml.safe_load((hyperparams_dir() / "pcpmpc-rnn.yml").read_text())
+    for env_id, entry in yaml.safe_load((hyperparams_dir() / "pcpmpc-rnn-tbptt.yml").read_text()).items():
+        policy_kwargs = eval(entry.pop("policy_kwargs"))
+        assert policy_kwargs.pop("predictor_kwargs") == {"epoch_size": "transitions"}, env_id
+        expected = dict(rnn[env_id])
+        assert policy_kwargs == (eval(expected.pop("policy_kwargs")) if "policy_kwargs" in expected else {}), env_id
+        assert entry == expected, env_id
 
 
 def test_the_no_arc_configuration_is_pcpmpc_value_yml_without_actor_regularization():

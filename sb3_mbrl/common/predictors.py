@@ -480,7 +480,7 @@ class PlanConditionalPredictor(Predictor):
     def fit_normalizers(self, buffer: TrajectoryBuffer, rng: np.random.Generator) -> None:
         """Input statistics from all training states of D, target statistics from up to 20,000 sampled windows."""
         states, _, _, next_states, reward_sums, _ = self._windows(
-            buffer, min(self.n_training_samples(buffer), 20_000), rng, validation=False
+            buffer, min(buffer.n_windows(min(self.window_lengths)), 20_000), rng, validation=False
         )
         self.learns_termination = buffer.has_terminations
         device = self._device()

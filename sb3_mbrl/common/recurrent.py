@@ -24,6 +24,11 @@ class RecurrentPredictor(PlanConditionalPredictor):
     steps (paper: 1 at the beginning of training to 200 at the end), counted over all fits and saved with the model.
     The gradient's norm is clipped to ``max_grad_norm``.
 
+    An epoch (``epoch_size``): ``"starts"``, every training transition of D starts a sequence, as many sequences as
+    the ACP has one-step windows (N sequences, N x L predicted steps); ``"transitions"``, N / L sequences, so that an
+    epoch predicts as many steps as the ACP's (each transition a target once on average, as truncated BPTT over
+    disjoint chunks does) at the ACP's cost per epoch, L times fewer gradient steps than ``"starts"``.
+
     :param obs_dim: size of a state
     :param act_dim: size of an action
     :param plan_range: must be 1 (the RNN consumes one action per application)
@@ -31,6 +36,7 @@ class RecurrentPredictor(PlanConditionalPredictor):
     :param bptt_steps: the longest training sequence (paper: 200 in Fig. 5; the planning horizon in Fig. 7)
     :param curriculum_updates: gradient steps over which the sequence length grows from 1 to ``bptt_steps``
     :param max_grad_norm: clip the gradient's norm to this (BPTT's gradients can explode)
+    :param epoch_size: ``"starts"`` (N sequences per epoch) or ``"transitions"`` (N / L), see above
     :param kwargs: the ACP's network settings (``net_arch``, ``activation_fn``, ``predict_delta``, ``predict_reward``)
     """
 
@@ -43,6 +49,7 @@ class RecurrentPredictor(PlanConditionalPredictor):
         bptt_steps: int | None = None,
         curriculum_updates: int = 1000,
         max_grad_norm: float = 1.0,
+        epoch_size: str = "starts",
         **kwargs,
     ):
         if plan_range != 1:
@@ -54,6 +61,9 @@ class RecurrentPredictor(PlanConditionalPredictor):
         self.bptt_steps = self.horizon if bptt_steps is None else check_int("bptt_steps", bptt_steps)
         self.curriculum_updates = check_int("curriculum_updates", curriculum_updates, minimum=0)
         self.max_grad_norm = check_float("max_grad_norm", max_grad_norm)
+        if epoch_size not in ("starts", "transitions"):
+            raise ValueError(f"epoch_size must be 'starts' or 'transitions', got {epoch_size!r}")
+        self.epoch_size = epoch_size
         # gradient steps taken over all fits (sets the curriculum), saved as the module's extra state
         self.n_updates = 0
 
@@ -70,8 +80,9 @@ class RecurrentPredictor(PlanConditionalPredictor):
         return 1 + math.floor((self.bptt_steps - 1) * progress)
 
     def n_training_samples(self, buffer: TrajectoryBuffer) -> int:
-        """Sequence starts: every training transition (as many as the ACP's one-step windows)."""
-        return buffer.n_windows(1)
+        """Sequences per epoch: N, D's training transitions (``epoch_size="starts"``), or ceil(N / L)."""
+        n_starts = buffer.n_windows(1)
+        return n_starts if self.epoch_size == "starts" else -(-n_starts // self.sequence_length)
 
     def sample_batch(
         self, buffer: TrajectoryBuffer, batch_size: int, rng: np.random.Generator, validation: bool = False
