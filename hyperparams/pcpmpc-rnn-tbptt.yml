@@ -1,8 +1,8 @@
 # The RNN of pcpmpc-rnn.yml with truncated-BPTT epochs (epoch_size="transitions"): an epoch is N / L sequences of L
 # steps for D's N training transitions, so that it predicts N steps, each transition a target once on average, as an
 # epoch of the ACP does. pcpmpc-rnn.yml's epoch starts a sequence at every transition (N sequences, N x L predicted
-# steps): at H=100 its fits cost 100x these, about 190,000 gradient steps of up to 100 network applications each over
-# 200k Swimmer env steps (1.7 s a step on one AVX2 core), where these take about 1,900. Everything else, the
+# steps): at H=100 its fits cost about 90x these, about 180,000 gradient steps of up to 100 network applications each
+# over 200k Swimmer env steps (1.7 s a step on one AVX2 core), where these take about 2,600. Everything else, the
 # curriculum (1 -> H over the first 1,000 gradient steps) and the clipping included, is pcpmpc-rnn.yml's entry.
 
 default:
