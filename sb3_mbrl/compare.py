@@ -258,10 +258,14 @@ def read_costs(tb_folder: Path) -> dict[str, float]:
 def saved_test_env(folder: Path, env_id: str, n_envs: int, seed: int):
     """
     ``n_envs`` evaluation envs of the zoo run in ``folder`` (``<log folder>/<algo>/<env>_<k>``, finished or not), made
-    as the zoo's ``enjoy`` makes them: the run's saved env settings and VecNormalize statistics, seeded from ``seed``.
+    as the zoo's ``enjoy`` makes them: the run's saved env settings and VecNormalize statistics, seeded from ``seed``;
+    in this process (a ``DummyVecEnv``, as the envs of the zoo's EvalCallback), where ``create_test_env`` would start
+    a process per env for more than one (3-4 s each on one core, for envs whose steps are a small part of a planning
+    agent's evaluation).
     """
     import yaml
     from rl_zoo3.utils import create_test_env, get_saved_hyperparams
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
     stats_path = folder / env_id
     hyperparams, stats = get_saved_hyperparams(str(stats_path), test_mode=True)
@@ -274,6 +278,7 @@ def saved_test_env(folder: Path, env_id: str, n_envs: int, seed: int):
         should_render=False,
         hyperparams=hyperparams,
         env_kwargs=saved_args.get("env_kwargs") or {},
+        vec_env_cls=DummyVecEnv,
     )
 
 
